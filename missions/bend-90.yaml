@@ -1,0 +1,16 @@
+# A single long-radius 90 deg elbow (R = 1.5 D) in a 300 mm ductile-iron main: the robot runs phase 1
+# (LQR + wheel PID) on the straight, the particle filter sees the elbow's outer wall coming in the
+# ranger, the supervisor switches to phase 2 (VVA wheel-speed allocation) at the elbow, the error check
+# ends phase 2 when the gyro has measured the 90 deg turn, and the robot stops before the end cap.
+schema_version: 1
+name: bend-90
+description: One 90 deg long-radius elbow to the left in a 300 mm main, then an end cap.
+route:
+  - {type: straight, length_m: 6.0, diameter_m: 0.30, material: ductile_iron, flow_m_per_s: 0.3}
+  - {type: bend, angle_deg: 90, radius_d: 1.5, direction: left}
+  - {type: straight, length_m: 4.0}
+  - {type: end, kind: cap}
+sensors:
+  medium: water
+controller:
+  speed_m_per_s: 0.2

@@ -1,0 +1,11 @@
+"""Command-line interface: thin typer commands that forward to io/core and report with rich."""
+
+from pipebot.cli import plan as _plan  # noqa: F401  (registers commands)
+from pipebot.cli.app import app
+
+
+def main() -> None:
+    app()
+
+
+__all__ = ["app", "main"]

@@ -1,0 +1,102 @@
+"""The typer application, and the one place that turns errors into messages and exit codes."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from contextlib import contextmanager
+from pathlib import Path
+
+import typer
+
+from pipebot import __version__
+from pipebot.errors import MissionError, PipebotError
+
+app = typer.Typer(
+    name="pipebot",
+    help="Mission planner and simulator for in-pipe inspection robots in water mains.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def stderr_console():
+    from rich.console import Console
+
+    return Console(stderr=True, highlight=False)
+
+
+def stdout_console():
+    from rich.console import Console
+
+    return Console(highlight=False)
+
+
+def emit_json(obj) -> None:
+    """Print only JSON on stdout (so it pipes into jq)."""
+    sys.stdout.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    sys.stdout.flush()
+
+
+@contextmanager
+def user_errors():
+    """Turn PipebotError into a message on stderr and its exit code; bugs keep their traceback."""
+    try:
+        yield
+    except MissionError as exc:
+        console = stderr_console()
+        for issue in exc.issues:
+            style = "yellow" if issue.severity == "warning" else "red"
+            console.print(issue.format(), style=style, markup=False, soft_wrap=True)
+        n = len(exc.issues)
+        console.print(f"{n} error{'s' if n != 1 else ''}", style="bold red", markup=False)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    except PipebotError as exc:
+        stderr_console().print(f"error: {exc}", style="red", markup=False, soft_wrap=True)
+        raise typer.Exit(exc.exit_code) from None
+    except KeyboardInterrupt:
+        stderr_console().print("interrupted", style="yellow")
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+def refuse_overwrite(path: Path, force: bool) -> None:
+    """Never overwrite a user's file without --force."""
+    from pipebot.errors import PipebotError
+
+    if path.exists() and not force:
+        raise PipebotError(f"{path} exists; pass --force to overwrite it")
+
+
+def version_callback(value: bool) -> None:
+    if value:
+        typer.echo(f"pipebot {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=version_callback, is_eager=True, help="Show the version and exit."
+    ),
+) -> None:
+    """pipebot: plan, simulate and tune in-pipe robot missions."""
+
+
+def command(fn: Callable) -> Callable:
+    """Decorator for command bodies: run inside :func:`user_errors`."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with user_errors():
+            return fn(*args, **kwargs)
+
+    return wrapper

@@ -1,0 +1,1 @@
+"""Pure numerical core: route geometry, dynamics, control, sensors, filter, simulation. No IO."""
