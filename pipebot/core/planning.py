@@ -52,19 +52,25 @@ def plan_mission(mission: Mission) -> Plan:
     Raises :class:`PlanningError` carrying every located issue.
     """
     path_pipes: tuple[str, ...] = ()
+    piece_issues: list[Issue] = []
     if mission.route is not None:
-        pieces, start, tangent = explicit_pieces(mission), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)
+        pieces, piece_issues = explicit_pieces(mission)
+        start, tangent = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)
     else:
         pieces, start, tangent, path_pipes = graph_pieces(mission)
-    route = compile_route(pieces, start_m=start, start_tangent=tangent)
+    try:
+        route = compile_route(pieces, start_m=start, start_tangent=tangent)
+    except PlanningError as exc:  # report the fittings' issues with the compiler's
+        raise PlanningError(str(exc), piece_issues + exc.issues) from None
     issues, warnings = check_route(mission, route, pieces)
+    issues = piece_issues + issues
     if issues:
         raise PlanningError("the robot cannot travel this route", issues)
     return Plan(mission, route, tuple(pieces), tuple(route.warnings) + tuple(warnings), path_pipes)
 
 
-def explicit_pieces(mission: Mission) -> list[PieceSpec]:
-    """Pieces of an explicit route, with exits checked against the fittings."""
+def explicit_pieces(mission: Mission) -> tuple[list[PieceSpec], list[Issue]]:
+    """Pieces of an explicit route, and the issues of exits that do not exist on their fittings."""
     out: list[PieceSpec] = []
     issues: list[Issue] = []
     for i, p in enumerate(mission.route):
@@ -98,9 +104,7 @@ def explicit_pieces(mission: Mission) -> list[PieceSpec]:
             out.append(PieceSpec("reducer", path, length_m=p.length_m, diameter_m=p.inner_diameter_m))
         elif p.type == "end":
             out.append(PieceSpec("end", path, end_kind=p.kind))
-    if issues:
-        raise PlanningError("invalid route", issues)
-    return out
+    return out, issues
 
 
 def check_route(mission: Mission, route: Route, pieces: list[PieceSpec]) -> tuple[list[Issue], list[Issue]]:
@@ -256,6 +260,9 @@ def graph_pieces(mission: Mission):
                 prev[(other, j)] = (node, via)
                 heapq.heappush(heap, (nd, other, j))
     if found is None:
+        if not _connected(adjacency, start, goal):
+            msg = f"the goal '{goal}' is not connected to the start '{start}' by any chain of pipes"
+            raise PlanningError(msg, [Issue("network.goal", msg)])
         why = []
         for j in sorted(skipped):
             why.append(f"'{net.pipes[j].id}' ({skipped[j]})")
@@ -280,8 +287,22 @@ def graph_pieces(mission: Mission):
 def _hint(name: str, known) -> str:
     import difflib
 
-    m = difflib.get_close_matches(name, list(known), n=1)
-    return f" (did you mean '{m[0]}'?)" if m else ""
+    known = list(known)
+    m = difflib.get_close_matches(name, known, n=1)
+    if m:
+        return f" (did you mean '{m[0]}'?)"
+    return f" (the nodes are {', '.join(known)})" if len(known) <= 8 else ""
+
+
+def _connected(adjacency: dict[str, list[tuple[int, str]]], a: str, b: str) -> bool:
+    """Whether any chain of pipes joins nodes ``a`` and ``b``, whatever the robot."""
+    seen, todo = {a}, [a]
+    while todo:
+        for _, other in adjacency[todo.pop()]:
+            if other not in seen:
+                seen.add(other)
+                todo.append(other)
+    return b in seen
 
 
 def _pieces_from_path(mission, nodes, pipes, lengths, pos, adjacency):

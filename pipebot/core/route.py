@@ -350,9 +350,8 @@ def compile_route(
     first = pieces[0]
     if first.kind != "straight":
         err(first.path, f"the route must begin with a straight pipe (got a {first.kind})")
-    if first.diameter_m is None:
-        err(first.path + ".diameter_m" if first.kind == "straight" else first.path,
-            "the first pipe needs a diameter (diameter_m or diameter_in)")
+    elif first.diameter_m is None:
+        err(first.path + ".diameter_m", "the first pipe needs a diameter (diameter_m or diameter_in)")
     if issues:
         raise PlanningError("route cannot be compiled", issues)
 
@@ -366,6 +365,7 @@ def compile_route(
             if p.diameter_m is not None and b.diameter is not None and abs(p.diameter_m - b.diameter) > 1e-9:
                 err(p.path + ".diameter_m",
                     f"diameter changes from {b.diameter:.4g} m to {p.diameter_m:.4g} m without a reducer")
+                b.diameter = p.diameter_m  # compare the next pipe with this one, not the first
             if p.material is not None:
                 b.material = p.material
             if p.flow_m_per_s is not None:

@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from pipebot.mission.base import Config
+from pipebot.mission.base import Config, FieldError
 from pipebot.mission.control import Controller
 from pipebot.mission.filter import FilterConfig
 from pipebot.mission.robot import Robot
@@ -35,6 +35,10 @@ class Mission(Config):
 
     @model_validator(mode="after")
     def _one_route_form(self):
-        if (self.route is None) == (self.network is None):
-            raise ValueError("give exactly one of 'route' (explicit pieces) or 'network' (graph form)")
+        if self.route is not None and self.network is not None:
+            raise FieldError("network", "give either 'route' (explicit pieces) or 'network' (graph "
+                             "form), not both")
+        if self.route is None and self.network is None:
+            raise ValueError("the mission needs a 'route' (explicit pieces) or a 'network' (graph "
+                             "form)")
         return self

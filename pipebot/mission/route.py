@@ -9,7 +9,7 @@ from __future__ import annotations
 from enum import Enum
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from pipebot.mission.base import Config
 from pipebot.units import M_PER_IN
@@ -47,11 +47,14 @@ class _Diameter(Config):
         None, gt=0, description="Inner diameter in inches (alternative to diameter_m)."
     )
 
-    @model_validator(mode="after")
-    def _one_diameter(self):
-        if self.diameter_m is not None and self.diameter_in is not None:
-            raise ValueError("give diameter_m or diameter_in, not both")
-        return self
+    @field_validator("diameter_in")
+    @classmethod
+    def _one_diameter(cls, value, info: ValidationInfo):
+        other = info.data.get("diameter_m")
+        if value is not None and other is not None:
+            raise ValueError(f"give diameter_m or diameter_in, not both (got {other:g} m and "
+                             f"{value:g} in)")
+        return value
 
     @property
     def inner_diameter_m(self) -> float | None:
@@ -105,6 +108,15 @@ class Tee(Config):
     branch_diameter_m: float | None = Field(None, gt=0, description="Branch inner diameter [m].")
     branch_diameter_in: float | None = Field(None, gt=0, description="Branch inner diameter [in].")
 
+    @field_validator("branch_diameter_in")
+    @classmethod
+    def _one_branch_diameter(cls, value, info: ValidationInfo):
+        other = info.data.get("branch_diameter_m")
+        if value is not None and other is not None:
+            raise ValueError(f"give branch_diameter_m or branch_diameter_in, not both (got "
+                             f"{other:g} m and {value:g} in)")
+        return value
+
     @property
     def branch_inner_diameter_m(self) -> float | None:
         if self.branch_diameter_m is not None:
@@ -136,7 +148,7 @@ class Reducer(_Diameter):
     @model_validator(mode="after")
     def _needs_diameter(self):
         if self.inner_diameter_m is None:
-            raise ValueError("a reducer needs diameter_m or diameter_in")
+            raise ValueError("a reducer needs its new inner diameter: diameter_m or diameter_in")
         return self
 
 
@@ -153,6 +165,13 @@ Piece = Annotated[
 ]
 
 
+def _id_text(value):
+    """Ids may be written as whole numbers (``id: 12``, as network exports often do): read as text."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    return value
+
+
 class Node(Config):
     """A network node: a junction, fitting or dead end at a position."""
 
@@ -166,6 +185,8 @@ class Node(Config):
     end: Literal["cap", "open"] = Field(
         "cap", description="What the pipe ends in if the route ends here on a dead end."
     )
+
+    _id_as_text = field_validator("id", mode="before")(_id_text)
 
 
 class Pipe(_Diameter):
@@ -182,10 +203,12 @@ class Pipe(_Diameter):
         0.0, ge=-5, le=5, description="Mean water velocity from start to end node [m/s]."
     )
 
+    _ids_as_text = field_validator("id", "start", "end", mode="before")(_id_text)
+
     @model_validator(mode="after")
     def _needs_diameter(self):
         if self.inner_diameter_m is None:
-            raise ValueError("a pipe needs diameter_m or diameter_in")
+            raise ValueError("a pipe needs its inner diameter: diameter_m or diameter_in")
         return self
 
 
@@ -199,3 +222,5 @@ class Network(Config):
     straight_tolerance_deg: float = Field(
         5.0, ge=0, lt=45, description="Deflections at a node up to this angle are joints, not bends."
     )
+
+    _ids_as_text = field_validator("start", "goal", mode="before")(_id_text)

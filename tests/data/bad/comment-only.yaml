@@ -1,0 +1,2 @@
+# A file with nothing but comments.
+# schema_version: 1

@@ -1,0 +1,4 @@
+# A route with no pieces.
+schema_version: 1
+name: empty-route
+route: []
