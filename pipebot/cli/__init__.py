@@ -1,6 +1,7 @@
 """Command-line interface: thin typer commands that forward to io/core and report with rich."""
 
 from pipebot.cli import export as _export  # noqa: F401  (registers commands)
+from pipebot.cli import network as _network  # noqa: F401
 from pipebot.cli import plan as _plan  # noqa: F401
 from pipebot.cli.app import app
 
