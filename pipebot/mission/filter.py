@@ -1,10 +1,10 @@
-"""Particle filter settings (paper Algorithm 1, DESIGN section 7)."""
+"""Particle filter settings (paper Algorithm 1, DESIGN section 7; see docs/localization.md)."""
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from pipebot.mission.base import Config
 
@@ -17,18 +17,69 @@ class FilterConfig(Config):
     init_std_m: float = Field(0.05, ge=0, description="Spread of the known-start prior [m].")
     rate_hz: float = Field(16.0, gt=0, description="Filter update rate [Hz].")
     odometry_noise_frac: float = Field(
-        0.05, ge=0, description="Odometry noise, std as a fraction of the distance travelled."
+        0.05, ge=0, description="Odometry noise per step, std as a fraction of the step's distance."
+    )
+    odometry_noise_floor_m: float = Field(
+        0.0002, ge=0, description="Odometry noise per step added even at rest (keeps diversity) [m]."
     )
     scale_std: float = Field(
-        0.03, ge=0, description="Prior std of the odometry/map scale state (absorbs length errors)."
+        0.03,
+        ge=0,
+        le=0.2,
+        description="Prior std of each straight stretch's map/odometry scale (absorbs map-length "
+        "and odometry scale errors); drawn afresh on entering a stretch.",
+    )
+    range_model_std_m: float = Field(
+        0.01,
+        ge=0,
+        description="Range model error added (in quadrature) to the sensor's noise in the hit term [m].",
+    )
+    z_hit: float = Field(0.85, ge=0, description="Mixture weight of the expected echo (hit).")
+    z_short: float = Field(0.05, ge=0, description="Mixture weight of an unexpected nearer echo.")
+    z_max: float = Field(0.05, ge=0, description="Mixture weight of a missed echo (max-range reading).")
+    z_rand: float = Field(0.05, gt=0, description="Mixture weight of a random reading (must be > 0).")
+    max_bin_m: float = Field(
+        0.01, gt=0, description="Width given to the max-range reading's point mass [m]."
     )
     resample_ess_frac: float = Field(0.5, gt=0, le=1, description="Resample when ESS < this x N.")
     recovery: bool = Field(True, description="AMCL-style random-particle injection when lost.")
     alpha_slow: float = Field(0.001, gt=0, lt=1, description="Slow evidence average rate.")
     alpha_fast: float = Field(0.1, gt=0, lt=1, description="Fast evidence average rate.")
+    recovery_trigger: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description="Resample and inject as soon as 1 - w_fast/w_slow reaches this, whatever the ESS.",
+    )
+    max_inject_frac: float = Field(
+        0.25, ge=0, le=1, description="At most this fraction of the particles is injected at once."
+    )
+    inject_from_reading: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="Share of the injected particles drawn where the last reading fits the map "
+        "(sensor resetting); the rest are uniform over the route (AMCL). 0: pure AMCL.",
+    )
+    switch_lead_m: float = Field(
+        0.10,
+        ge=0,
+        description="A fitting's switch point lies this far before its entry (robot centre) [m]; the "
+        "route's end's is the controller's stand-off before the end.",
+    )
     approach_window_m: float = Field(
-        0.05, gt=0, description="Half-width of the window before a configuration's switch point [m]."
+        0.05,
+        gt=0,
+        description="Length of a configuration's approach window, which begins at its switch point "
+        "[m]: the supervisor switches when P(inside) exceeds switch_probability.",
     )
     switch_probability: float = Field(
         0.8, gt=0, le=1, description="Switch phases when P(inside the approach window) exceeds this."
     )
+
+    @model_validator(mode="after")
+    def _window_before_entry(self):
+        if self.approach_window_m > self.switch_lead_m and self.switch_lead_m > 0:
+            raise ValueError("approach_window_m must not exceed switch_lead_m (the window must end "
+                             "before the fitting's entry)")
+        return self

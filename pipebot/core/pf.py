@@ -1,0 +1,683 @@
+"""Particle filter localisation along the route (paper Sec. IV, Algorithm 1; DESIGN section 7).
+
+State
+-----
+Each particle is a position along the robot's map and a scale ``kappa``: map metres per metre
+travelled on the straight stretch it is on (it absorbs that stretch's map-length error and the
+odometry's scale error; fittings are standard parts and keep their size). The route is cut into
+stretches and fittings: stretch ``j`` runs from the exit of fitting ``j - 1`` (or the start) to the
+entry ``A_j`` of fitting ``j`` (the route's end counts as a fitting of length 0). The position is
+stored as ``x``, the arc length *as the sensor sees it*: on stretch ``j``,
+``x = A_j - d`` with ``d`` the distance still to travel to the fitting's entry; in a fitting,
+``x`` is the map's arc length. The map arc length is then
+
+    s = A_j - kappa * (A_j - x) on a stretch,      s = x in a fitting,
+
+and since the rangers see the truth geometry, whose straights have the truth length, the expected
+reading of a particle is the map's range table read at ``x`` (one ``np.interp`` per reading, no
+per-particle geometry). ``kappa`` is drawn from ``N(1, scale_std^2)`` when a particle enters a
+stretch (``x`` starts at ``A_j - (A_j - E_{j-1}) / kappa``); readings then pick out the particles
+whose (x, kappa) fit, so the scale is learned on every stretch.
+
+Algorithm 1 with the pitfalls of peers avoided
+-----------------------------------------------
+- predict: ``x += delta + N(0, (odometry_noise_frac * |delta|)^2 + floor^2)`` (line 4);
+- weight: a normalised mixture of hit (Gaussian around the expected reading), short (a nearer echo,
+  uniform over ``[0, expected)``), max (a missed echo: the max-range reading, a point mass given
+  width ``max_bin_m``) and random (uniform over the working range) (line 5), so one bad echo zeroes
+  nothing; computed as ``log(p / c0) = log1p(...) >= 0`` where ``c0`` is the part that does not
+  depend on the particle, added to log weights and shifted by their maximum before ``exp``
+  (lines 6, 10);
+- resample (line 3) only when the effective sample size ``1 / sum w^2`` falls below
+  ``resample_ess_frac * N``, systematic, O(N), last cumulative weight clamped to 1;
+- recovery (AMCL): ``w_slow += alpha_slow (w_hat - w_slow)``, ``w_fast += alpha_fast (w_hat - w_fast)``
+  with ``w_hat`` the evidence of each reading with an echo; when ``1 - w_fast / w_slow`` reaches
+  ``recovery_trigger`` the filter resamples and replaces that fraction (at most
+  ``max_inject_frac``) by particles drawn uniformly over the route. Differences from AMCL, each to
+  stop a failure seen in tests: ``w_hat`` is the evidence divided by what a perfectly placed
+  particle scores on average for such a reading (readings with an echo are densities blurred by
+  the sensor's noise, a no-echo reading is a point mass: raw evidence is not comparable between
+  them, and the long featureless straights would set ``w_slow``); the averages start as plain
+  means (bias-corrected, so the first reading does not set ``w_slow`` for a thousand updates);
+  for ``1 / alpha_fast`` updates after an injection the averages are frozen (the injected
+  particles lower the evidence, which would otherwise feed more injection); and the injection is
+  done at the start of the next update, so that the new particles are weighted by a reading before
+  an estimate is read off them.
+
+Outputs per update: :meth:`ParticleFilter.estimate` (weighted mean and std of the map arc length)
+and :meth:`ParticleFilter.prob_in_window`. The hot path is vectorised numpy on preallocated
+buffers, with no Python loop over particles; every random draw comes from the ``rng`` given.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipebot.core.route import ConfigType, Route
+from pipebot.core.ultrasonic import RangeTable
+
+try:  # numpy's C interp without the Python wrapper's checks (~2 us at N = 1000)
+    from numpy._core.multiarray import interp as _interp
+except ImportError:  # pragma: no cover - numpy < 2
+    _interp = np.interp
+
+__all__ = [
+    "MixtureLikelihood",
+    "ParticleFilter",
+    "approach_window",
+    "stretch_layout",
+    "switch_point_m",
+]
+
+
+@dataclass(frozen=True)
+class MixtureLikelihood:
+    """Normalised mixture likelihood of one range reading (Thrun's beam model, simplified).
+
+    ``p(z | r) = z_hit N(z; r, sigma^2) + z_short [z < r] / r + z_max [z = max] / max_bin
+    + z_rand / (max - min)``, with the weights normalised to sum to 1.
+    """
+
+    sigma_m: float
+    min_range_m: float
+    max_range_m: float
+    z_hit: float = 0.85
+    z_short: float = 0.05
+    z_max: float = 0.05
+    z_rand: float = 0.05
+    max_bin_m: float = 0.01
+
+    def __post_init__(self):
+        if self.sigma_m <= 0:
+            raise ValueError(f"sigma_m must be > 0, got {self.sigma_m}")
+        if not 0 <= self.min_range_m < self.max_range_m:
+            raise ValueError("need 0 <= min_range_m < max_range_m")
+        if min(self.z_hit, self.z_short, self.z_max) < 0 or self.z_rand <= 0:
+            raise ValueError("mixture weights must be >= 0, and z_rand > 0 (so nothing is zeroed)")
+
+    @property
+    def weights(self) -> tuple[float, float, float, float]:
+        t = self.z_hit + self.z_short + self.z_max + self.z_rand
+        return self.z_hit / t, self.z_short / t, self.z_max / t, self.z_rand / t
+
+    def is_no_echo(self, z: float) -> bool:
+        return z >= self.max_range_m - 1e-9
+
+    def floor(self, z: float) -> float:
+        """``c0(z)``: the part of ``p(z | r)`` that does not depend on ``r``."""
+        _, _, wm, wr = self.weights
+        c0 = wr / (self.max_range_m - self.min_range_m)
+        if self.is_no_echo(z):
+            c0 += wm / self.max_bin_m
+        return c0
+
+    def constants(self, z: float) -> tuple[float, float, float, float]:
+        """``(a, b, c_short, log c0)`` of the fused form ``p / c0 = 1 + exp(b - (a (r - z))^2) +
+        c_short [z < r] / r``."""
+        wh, ws, _, _ = self.weights
+        c0 = self.floor(z)
+        a = 1.0 / (self.sigma_m * math.sqrt(2.0))
+        hit = wh / (self.sigma_m * math.sqrt(2.0 * math.pi))
+        b = math.log(hit / c0) if hit > 0 else -math.inf
+        return a, b, ws / c0, math.log(c0)
+
+    def reference_log_likelihood(self, z: float, noise_std_m: float) -> float:
+        """``log E[p(z' | r = z)]`` over the sensor's noise: what a perfectly placed particle scores
+        on average for a reading like ``z`` (no-echo readings carry no noise).
+
+        The recovery test divides the evidence by it, so that readings with and without an echo
+        give comparable values (about 1 when the filter is localised).
+        """
+        wh, _, _, _ = self.weights
+        sd = self.sigma_m if self.is_no_echo(z) else math.hypot(self.sigma_m, noise_std_m)
+        return math.log(wh / (sd * math.sqrt(2.0 * math.pi)) + self.floor(z))
+
+    def log_likelihood_one(self, expected_m: float, z: float) -> float:
+        """``log p(z | r)`` for one expected reading (scalar form of :meth:`log_likelihood`)."""
+        wh, ws, _, _ = self.weights
+        r = float(expected_m)
+        hit = wh * math.exp(-0.5 * ((z - r) / self.sigma_m) ** 2) / (self.sigma_m * math.sqrt(2 * math.pi))
+        short = ws / max(r, 1e-12) if r > z else 0.0
+        return math.log(hit + short + self.floor(z))
+
+    def log_likelihood(self, expected_m, z: float) -> np.ndarray:
+        """``log p(z | r)`` for expected readings ``expected_m`` (reference implementation)."""
+        r = np.asarray(expected_m, dtype=float)
+        wh, ws, _, _ = self.weights
+        hit = wh * np.exp(-0.5 * ((z - r) / self.sigma_m) ** 2) / (self.sigma_m * math.sqrt(2 * math.pi))
+        with np.errstate(divide="ignore"):
+            short = np.where(r > z, ws / np.maximum(r, 1e-12), 0.0)
+        return np.log(hit + short + self.floor(z))
+
+
+@dataclass(frozen=True)
+class StretchLayout:
+    """Fittings along the route: entries ``anchors_m`` and exits ``exits_m`` (route end: +inf)."""
+
+    anchors_m: np.ndarray
+    exits_m: np.ndarray
+    edges_m: np.ndarray  # interleaved anchors and exits, for a search
+    length_m: float
+
+    def locate(self, s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fitting index ``j`` of each map arc length and whether it lies inside that fitting."""
+        k = np.searchsorted(self.edges_m, s_m, side="right")
+        j = np.minimum(k // 2, self.anchors_m.size - 1)
+        return j, (k % 2 == 1) | (k >= self.edges_m.size)
+
+
+def stretch_layout(route: Route) -> StretchLayout:
+    """The fittings of ``route`` as entries and exits (CT entries; the route's end has exit +inf)."""
+    anchors, exits = [], []
+    for e in route.ct:
+        anchors.append(e.s_m)
+        exits.append(math.inf if e.type is ConfigType.END else e.s_m + e.length_m)
+    if not anchors or route.ct[-1].type is not ConfigType.END:
+        anchors.append(route.length_m)
+        exits.append(math.inf)
+    a = np.asarray(anchors, dtype=float)
+    x = np.asarray(exits, dtype=float)
+    edges = np.empty(2 * a.size)
+    edges[0::2], edges[1::2] = a, x
+    return StretchLayout(a, x, edges, route.length_m)
+
+
+def switch_point_m(route: Route, index: int, *, switch_lead_m: float, standoff_m: float = 0.0) -> float:
+    """Map arc length where phase 2 should begin for CT entry ``index`` (robot centre).
+
+    A fitting's is ``switch_lead_m`` before its entry; the route's end's is ``standoff_m`` before the
+    end (the paper's experiment: ~14 in).
+    """
+    e = route.ct[index]
+    if e.type is ConfigType.END:
+        return e.s_m - standoff_m
+    return e.s_m - switch_lead_m
+
+
+def approach_window(route: Route, index: int, config, *, standoff_m: float = 0.0) -> tuple[float, float]:
+    """The approach window ``(lo, hi)`` of CT entry ``index``: ``[switch point, + approach_window_m]``.
+
+    The supervisor switches when ``prob_in_window(lo, hi) >= config.switch_probability``; with a
+    posterior spread ``sigma`` that happens about ``z_p sigma`` past ``lo`` (z_0.8 = 0.84).
+    """
+    lo = switch_point_m(route, index, switch_lead_m=config.switch_lead_m, standoff_m=standoff_m)
+    return lo, lo + config.approach_window_m
+
+
+_EXP_FLOOR = -700.0  # exp() of anything lower is denormal or 0, and numpy's exp is slow there
+
+
+@dataclass(frozen=True)
+class _Terms:
+    """Per-ranger constants of the fused likelihood for readings with and without an echo."""
+
+    scale: float  # a = 1 / (sigma sqrt 2): the table is stored as a * r
+    b_echo: float
+    b_none: float
+    short_echo: float  # a * z_short / c0 (for the scaled table)
+    log_c0_echo: float
+    log_c0_none: float
+    log_ref_echo: float
+    log_ref_none: float
+    min_range_m: float
+    max_range_m: float
+
+    @classmethod
+    def of(cls, lik: MixtureLikelihood, noise_std_m: float) -> _Terms:
+        zmax, zecho = lik.max_range_m, 0.5 * (lik.min_range_m + lik.max_range_m)
+        a, b_e, cs_e, lc_e = lik.constants(zecho)
+        _, b_n, _, lc_n = lik.constants(zmax)
+        return cls(a, b_e, b_n, cs_e * a, lc_e, lc_n,
+                   lik.reference_log_likelihood(zecho, noise_std_m),
+                   lik.reference_log_likelihood(zmax, noise_std_m), lik.min_range_m, zmax)
+
+
+class ParticleFilter:
+    """Route localisation by particles (see the module docstring).
+
+    Parameters
+    ----------
+    route : Route
+        The robot's map.
+    table : RangeTable
+        Expected readings along the map (reported metres), one row per ranger, in the order of the
+        readings given to :meth:`update`.
+    config : FilterConfig
+        Filter settings (``pipebot.mission.FilterConfig``).
+    n_particles : int, optional
+        Number of particles (default ``config.n_particles``).
+    rng : numpy.random.Generator
+        The filter's own random stream.
+    range_noise_std_m : float or sequence of float
+        Each ranger's noise std (the hit term's sigma is this and ``config.range_model_std_m`` in
+        quadrature).
+    min_range_m : float or sequence
+        Each ranger's minimum range (reported metres); maximum ranges come from ``table``.
+    start_s_m : float
+        Known start (map arc length) for ``config.init == "known_start"``.
+    """
+
+    def __init__(self, route: Route, table: RangeTable, config, n_particles: int | None = None, *,
+                 rng: np.random.Generator, range_noise_std_m=0.01, min_range_m=0.02,
+                 start_s_m: float = 0.0):
+        n = int(config.n_particles if n_particles is None else n_particles)
+        if n < 2:
+            raise ValueError(f"n_particles must be >= 2, got {n}")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError("rng must be a numpy.random.Generator")
+        if not isinstance(table, RangeTable):
+            raise ValueError("table must be a RangeTable")
+        self.route = route
+        self.table = table
+        self.config = config
+        self.n = n
+        self._rng = rng
+        self.layout = stretch_layout(route)
+        k = table.n_sensors
+        noise = np.broadcast_to(np.asarray(range_noise_std_m, dtype=float), (k,))
+        rmin = np.broadcast_to(np.asarray(min_range_m, dtype=float), (k,))
+        if np.any(noise < 0) or np.any(rmin < 0):
+            raise ValueError("range_noise_std_m and min_range_m must be >= 0")
+        self.likelihoods = tuple(
+            MixtureLikelihood(max(math.hypot(float(noise[i]), config.range_model_std_m), 1e-4),
+                              float(rmin[i]), float(table.max_range_m[i]), config.z_hit,
+                              config.z_short, config.z_max, config.z_rand, config.max_bin_m)
+            for i in range(k)
+        )
+        self._terms = tuple(_Terms.of(lik, float(noise[i])) for i, lik in enumerate(self.likelihoods))
+        self._grid = np.ascontiguousarray(table.s_m, dtype=float)
+        self._rows = [np.ascontiguousarray(table.range_m[i], dtype=float) for i in range(k)]
+        self._rows_scaled = [np.ascontiguousarray(self._terms[i].scale * np.maximum(row, rmin[i]))
+                             for i, row in enumerate(self._rows)]
+        # Where a row is constant, every particle in that stretch expects the same reading and
+        # shares one likelihood: an update there changes no weight and is skipped. For each row,
+        # the cumulative count of non-constant grid cells lets a single lookup tell.
+        self._varying = [np.concatenate([[0], np.cumsum(np.abs(np.diff(row)) > 1e-12)])
+                         for row in self._rows]
+
+        # State and buffers.
+        self.x = np.empty(n)
+        self.kappa = np.empty(n)
+        self._c = np.empty(n)  # 1 - kappa
+        self._j = np.empty(n, dtype=np.intp)
+        self._anchor = np.empty(n)
+        self._exit = np.empty(n)
+        self.logw = np.empty(n)
+        self._wu = np.empty(n)  # exp(logw - shift): weights up to the factor 1 / _tot
+        self._tot = float(n)
+        self._t1 = np.empty(n)
+        self._t2 = np.empty(n)
+        self._mask = np.empty(n, dtype=bool)
+        self._mask2 = np.empty(n, dtype=bool)
+        self._s = np.empty(n)
+        self._s_valid = False
+        self._margin = -1.0  # lower bound of min(exit - x); <= 0 forces an exact check
+        self._x_range = None  # bounds of x (None: unknown)
+        # |s - x| = |1 - kappa| (A - x) with kappa within 4 scale_std of 1 and A - x at most a
+        # stretch's length over kappa.
+        stretch = float(np.diff(np.concatenate([[0.0], self.layout.anchors_m])).max())
+        k_std = min(4.0 * config.scale_std, 0.9)
+        self._s_slack = k_std / (1.0 - k_std) * stretch + 1e-6
+        self._arange = np.arange(n)
+        self.ess = float(n)
+        self.w_slow = 0.0
+        self.w_fast = 0.0
+        self._n_evidence = 0
+        self._refractory = 0
+        self._pending = None
+        self._last_z = None
+        self.last_inject_ratio = 0.0
+        self.last_inject_frac = 0.0
+        self.n_resamples = 0
+        self.n_injections = 0
+        self.n_updates = 0
+        self.log_evidence = 0.0
+        if config.init == "global":
+            self.init_global()
+        else:
+            self.init_known(start_s_m, config.init_std_m)
+
+    # ------------------------------------------------------------------ initialisation
+
+    def _draw_scale(self, size: int) -> np.ndarray:
+        std = self.config.scale_std
+        if std == 0:
+            return np.ones(size)
+        k = 1.0 + std * self._rng.standard_normal(size)
+        return np.clip(k, 1.0 - 4.0 * std, 1.0 + 4.0 * std)
+
+    def _from_map(self, s_m: np.ndarray):
+        """(x, kappa, j, anchor, exit) of particles at map arc lengths ``s_m`` with fresh scales."""
+        lay = self.layout
+        s = np.clip(s_m, 0.0, lay.length_m)
+        j, inside = lay.locate(s)
+        kappa = self._draw_scale(s.size)
+        a = lay.anchors_m[j]
+        x = np.where(inside, s, a - (a - s) / kappa)
+        return x, kappa, j, a, lay.exits_m[j]
+
+    def _from_sensed(self, x: np.ndarray):
+        """(x, kappa, j, anchor, exit) of particles given in sensed coordinates, fresh scales."""
+        lay = self.layout
+        j, _ = lay.locate(np.clip(x, 0.0, lay.length_m))
+        kappa = self._draw_scale(x.size)
+        return x, kappa, j, lay.anchors_m[j], lay.exits_m[j]
+
+    def _set(self, sl, x, kappa, j, a, e):
+        self.x[sl], self.kappa[sl], self._j[sl], self._anchor[sl], self._exit[sl] = x, kappa, j, a, e
+        self._c[sl] = 1.0 - kappa
+
+    def _reset_weights(self):
+        self.logw.fill(-math.log(self.n))
+        self._wu.fill(1.0)
+        self._tot = float(self.n)
+        self.ess = float(self.n)
+        self._s_valid = False
+        self._margin = -1.0
+        self._x_range = None
+
+    def _sort(self):
+        """Order particles by ``x`` (``np.interp`` is fastest on nearly sorted queries)."""
+        order = np.argsort(self.x, kind="stable")
+        for arr in (self.x, self.kappa, self._c, self._j, self._anchor, self._exit, self.logw, self._wu):
+            arr[:] = arr[order]
+
+    def init_known(self, s_m: float, std_m: float) -> None:
+        """Belief ``N(s_m, std_m^2)`` around a known start (map arc length)."""
+        if not math.isfinite(s_m) or not std_m >= 0:
+            raise ValueError(f"need a finite start and std_m >= 0, got {s_m}, {std_m}")
+        s = np.sort(s_m + std_m * self._rng.standard_normal(self.n))
+        self._set(slice(None), *self._from_map(s))
+        self._sort()
+        self._reset_weights()
+
+    def init_global(self) -> None:
+        """Belief uniform over the whole route (paper Algorithm 1: "uniformly randomize")."""
+        s = np.sort(self._rng.uniform(0.0, self.layout.length_m, self.n))
+        self._set(slice(None), *self._from_map(s))
+        self._sort()
+        self._reset_weights()
+
+    # ------------------------------------------------------------------ Algorithm 1
+
+    def predict(self, delta_odometry_m: float) -> None:
+        """Move every particle by the odometry increment with noise (Algorithm 1, line 4).
+
+        ``delta_odometry_m``: distance travelled since the last predict, from the encoders [m].
+        """
+        self.last_inject_frac = 0.0
+        if self._pending is not None:
+            self._inject()
+        d = float(delta_odometry_m)
+        if not math.isfinite(d):
+            raise ValueError(f"delta_odometry_m must be finite, got {delta_odometry_m}")
+        cfg = self.config
+        sigma = math.sqrt((cfg.odometry_noise_frac * d) ** 2 + cfg.odometry_noise_floor_m**2)
+        self.x += self._rng.normal(d, sigma, self.n)
+        self._s_valid = False
+        if self._x_range is not None:
+            self._x_range = (self._x_range[0] + d - 8.0 * sigma, self._x_range[1] + d + 8.0 * sigma)
+        # A particle can only have passed its fitting's exit if the closest one could: skip the
+        # check while the bound (8 sigma of noise) says none could have.
+        self._margin -= d + 8.0 * sigma
+        if self._margin <= 0.0:
+            t = self._t1
+            np.subtract(self._exit, self.x, out=t)
+            if float(t.min()) <= 0.0:
+                np.less_equal(t, 0.0, out=self._mask)
+                self._cross()
+                np.subtract(self._exit, self.x, out=t)
+            self._margin = float(t.min())
+
+    def _cross(self):
+        """Particles past their fitting's exit enter the next stretch with a fresh scale."""
+        lay = self.layout
+        last = lay.anchors_m.size - 1
+        self._x_range = None
+        while True:
+            idx = np.flatnonzero(self._mask)
+            if idx.size == 0:
+                return
+            over = self.x[idx] - self._exit[idx]
+            prev_exit = self._exit[idx]
+            j = np.minimum(self._j[idx] + 1, last)
+            a = lay.anchors_m[j]
+            kappa = self._draw_scale(idx.size)
+            self._set(idx, a - (a - prev_exit) / kappa + over, kappa, j, a, lay.exits_m[j])
+            np.greater_equal(self.x, self._exit, out=self._mask)
+
+    def update(self, ranges_m=None) -> float:
+        """Weight by the readings, resample if needed (Algorithm 1, lines 5-11).
+
+        ``ranges_m``: one reading per ranger (reported metres), NaN where a ranger gave none this
+        tick; ``None`` when no ranger did. Returns the effective sample size ``1 / sum w^2`` of the
+        weights this update produced (before any resampling; :attr:`ess` is that of the current
+        particle set).
+        """
+        if ranges_m is None:
+            return self.ess
+        z_all = np.atleast_1d(np.asarray(ranges_m, dtype=float))
+        if z_all.size != len(self._terms):
+            raise ValueError(f"expected {len(self._terms)} readings, got {z_all.size}")
+        x, logw, grid = self.x, self.logw, self._grid
+        log_c0 = log_ref = bound = 0.0
+        active = []
+        used = False
+        i_lo = i_hi = -1
+        for k, z in enumerate(z_all.tolist()):
+            if z != z:  # NaN: no reading from this ranger
+                continue
+            tm = self._terms[k]
+            z = min(max(z, tm.min_range_m), tm.max_range_m)
+            no_echo = z >= tm.max_range_m - 1e-9
+            log_ref += tm.log_ref_none if no_echo else tm.log_ref_echo
+            if not used:
+                used = True
+                x_lo, x_hi = float(x.min()), float(x.max())
+                self._x_range = (x_lo, x_hi)
+                i_lo = max(int(np.searchsorted(grid, x_lo, side="right")) - 1, 0)
+                i_hi = min(int(np.searchsorted(grid, x_hi, side="left")), grid.size - 1)
+            var = self._varying[k]
+            if var[i_hi] == var[i_lo]:
+                # Every particle expects the same reading: one likelihood for all, no weight moves.
+                log_c0 += self.likelihoods[k].log_likelihood_one(self._rows[k][i_lo], z)
+                continue
+            if no_echo:
+                log_c0 += tm.log_c0_none
+                bound += math.log1p(math.exp(tm.b_none))
+            else:
+                log_c0 += tm.log_c0_echo
+                bound += math.log1p(math.exp(tm.b_echo) + tm.short_echo / (tm.scale * z))
+            active.append((k, z, no_echo))
+        if not used:
+            return self.ess
+        self._last_z = z_all
+        self.n_updates += 1
+        if not active:
+            self.log_evidence = log_c0
+            self._resample_if_needed(self.log_evidence - log_ref)
+            return self.ess
+        for k, z, no_echo in active:
+            self._add_log_likelihood(k, z, no_echo)
+        # Shift by a bound of the maximum (the previous one is <= 0 and no reading adds more than
+        # ``bound``): no pass for the max, no overflow, and the top particle stays above
+        # exp(-log N - bound), so the sum cannot underflow.
+        wu = self._wu
+        np.subtract(logw, bound, out=wu)
+        np.maximum(wu, _EXP_FLOOR, out=wu)
+        np.exp(wu, out=wu)
+        tot = float(wu.sum())
+        self._tot = tot
+        shift = bound + math.log(tot)
+        logw -= shift  # normalised: logsumexp(logw) = 0
+        self.log_evidence = log_c0 + shift
+        ess = tot * tot / float(np.dot(wu, wu))
+        self.ess = ess
+        self._s_valid = False
+        self._resample_if_needed(self.log_evidence - log_ref)
+        return ess
+
+    def _add_log_likelihood(self, k: int, z: float, no_echo: bool) -> None:
+        """``logw += log(p(z | x) / c0)`` for every particle, fused in place."""
+        tm = self._terms[k]
+        t2, mask = self._t2, self._mask
+        r = _interp(self.x, self._grid, self._rows_scaled[k])  # a * expected reading
+        zs = tm.scale * z
+        b = tm.b_none if no_echo else tm.b_echo
+        if not no_echo:
+            np.greater(r, zs, out=mask)  # short: a nearer echo than expected
+            np.divide(tm.short_echo, r, out=t2)
+            t2 *= mask
+        r -= zs
+        np.square(r, out=r)
+        np.minimum(r, b - _EXP_FLOOR, out=r)
+        np.subtract(b, r, out=r)
+        np.exp(r, out=r)
+        if not no_echo:
+            r += t2
+        np.log1p(r, out=r)  # log(p / c0) >= 0
+        self.logw += r
+
+    def _resample_if_needed(self, log_relative_evidence: float):
+        cfg = self.config
+        inject = 0.0
+        if cfg.recovery:
+            if self._refractory > 0:
+                self._refractory -= 1
+            elif not self._in_fitting():
+                # Bias-corrected running averages: a plain mean until 1/alpha readings are in.
+                self._n_evidence += 1
+                w_hat = math.exp(min(log_relative_evidence, 50.0))
+                a_slow = max(cfg.alpha_slow, 1.0 / self._n_evidence)
+                a_fast = max(cfg.alpha_fast, 1.0 / self._n_evidence)
+                self.w_slow += a_slow * (w_hat - self.w_slow)
+                self.w_fast += a_fast * (w_hat - self.w_fast)
+                if self.w_slow > 0:
+                    inject = max(0.0, 1.0 - self.w_fast / self.w_slow)
+        self.last_inject_ratio = inject
+        if inject >= cfg.recovery_trigger:
+            # Drawn now from this reading, inserted at the next predict: they are moved by the
+            # odometry and weighted by the next reading before anyone reads an estimate off them.
+            self._pending = self._draw_injection(int(round(min(inject, cfg.max_inject_frac) * self.n)))
+            self._refractory = int(math.ceil(1.0 / cfg.alpha_fast))
+        elif self.ess < cfg.resample_ess_frac * self.n:
+            self._resample(0)
+
+    def _in_fitting(self) -> bool:
+        """Whether some particle may be inside a fitting (from the bounds of ``x``).
+
+        From inside a fitting the rangers see into the next stretch, whose scale the particles do
+        not hold yet (it is drawn at the exit), so a shorter or longer next straight than the map's
+        surprises every particle alike: that is no sign of being lost.
+        """
+        if self._x_range is None:
+            return False
+        edges = self.layout.edges_m
+        k_lo = int(np.searchsorted(edges, self._x_range[0], side="right"))
+        k_hi = int(np.searchsorted(edges, self._x_range[1], side="right"))
+        return k_lo != k_hi or k_lo % 2 == 1
+
+    def _draw_injection(self, n_inject: int):
+        """Particles for recovery: a share ``inject_from_reading`` drawn where the last readings fit
+        the map's table (sensor resetting), the rest uniform over the route (AMCL)."""
+        if n_inject <= 0:
+            return None
+        rng = self._rng
+        n_read = int(round(self.config.inject_from_reading * n_inject))
+        parts = []
+        if n_read and self._last_z is not None:
+            g = self._grid
+            logp = np.zeros(g.size)
+            for k, z in enumerate(self._last_z):
+                if math.isfinite(z):
+                    logp += self.likelihoods[k].log_likelihood(self._rows[k], float(z))
+            width = np.diff(g)
+            cell = np.exp(0.5 * (logp[:-1] + logp[1:]) - logp.max()) * width
+            total = float(cell.sum())
+            if total > 0 and np.isfinite(total):
+                pick = rng.choice(width.size, size=n_read, p=cell / total)
+                part = self._from_sensed(g[pick] + width[pick] * rng.random(n_read))
+                # A reading fixes x, not the stretch's scale: take the scales the current particles
+                # have learned (resampled by weight) rather than the prior.
+                keep = rng.choice(self.n, size=n_read, p=self._wu / self._tot)
+                kappa = self.kappa[keep]
+                part = (part[0], kappa, part[2], part[3], part[4])
+                parts.append(part)
+            else:
+                n_read = 0
+        else:
+            n_read = 0
+        parts.append(self._from_map(rng.uniform(0.0, self.layout.length_m, n_inject - n_read)))
+        return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+
+    def _inject(self):
+        pending, self._pending = self._pending, None
+        self._resample(pending[0].size, pending)
+        self.n_injections += 1
+
+    def _resample(self, n_inject: int, injected=None):
+        """Systematic resampling of ``n - n_inject`` particles (O(N)), then the injected ones."""
+        keep = self.n - n_inject
+        cum = np.cumsum(self._wu, out=self._t1)
+        cum *= keep / cum[-1]
+        cum[-1] = keep  # clamp the last cumulative weight
+        cum -= self._rng.random()
+        np.ceil(cum, out=cum)
+        np.clip(cum, 0, keep, out=cum)
+        counts = np.diff(cum, prepend=0.0).astype(np.intp)
+        idx = np.repeat(self._arange, counts)
+        for arr in (self.x, self.kappa, self._c, self._j, self._anchor, self._exit):
+            arr[:keep] = arr[idx]
+        if n_inject:
+            self._set(slice(keep, None), *injected)
+            self._sort()
+            self.last_inject_frac = n_inject / self.n
+        self._reset_weights()
+        self.n_resamples += 1
+
+    # ------------------------------------------------------------------ outputs
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised particle weights (a copy)."""
+        return self._wu / self._tot
+
+    def map_s(self) -> np.ndarray:
+        """Map arc length of every particle [m] (a view of an internal buffer)."""
+        if not self._s_valid:
+            s, t = self._s, self._t2
+            np.subtract(self._anchor, self.x, out=t)
+            np.maximum(t, 0.0, out=t)
+            t *= self._c
+            np.add(self.x, t, out=s)
+            self._s_valid = True
+        return self._s
+
+    def estimate(self) -> tuple[float, float]:
+        """Weighted mean and standard deviation of the map arc length [m]."""
+        s = self.map_s()
+        inv = 1.0 / self._tot
+        mean = float(np.dot(self._wu, s)) * inv
+        t = self._t1
+        np.subtract(s, mean, out=t)
+        np.square(t, out=t)
+        var = float(np.dot(self._wu, t)) * inv
+        return mean, math.sqrt(max(var, 0.0))
+
+    def prob_in_window(self, lo_m: float, hi_m: float) -> float:
+        """Posterior probability that the robot's map arc length is in ``[lo_m, hi_m]``."""
+        if self._x_range is not None:
+            # |s - x| <= 4 scale_std (A - x): a window clear of every particle needs no pass.
+            x_lo, x_hi = self._x_range
+            if hi_m < x_lo - self._s_slack or lo_m > x_hi + self._s_slack:
+                return 0.0
+        s = self.map_s()
+        m, m2, t = self._mask, self._mask2, self._t1
+        np.greater_equal(s, lo_m, out=m)
+        np.less_equal(s, hi_m, out=m2)
+        m &= m2
+        np.multiply(self._wu, m, out=t)
+        return min(1.0, float(t.sum()) / self._tot)
