@@ -1,0 +1,556 @@
+"""The closed-loop mission: plant, two-phase controller, sensors, particle filter, supervisor.
+
+Multi-rate loop (DESIGN section 8, paper Sec. V and Fig. 8):
+
+- the plant and the wheel PID run in the compiled kernel at ``controller.pid_rate_hz`` (the LQR at
+  its own rate inside it), driven in chunks by :class:`~pipebot.core.drive.MotionStepper`;
+- at every ultrasonic reading (``sensors.ultrasonic[*].rate_hz``, <= 16 Hz) the encoders are read,
+  the particle filter predicts from the odometry and weights by the readings, the supervisor decides
+  the next command, and one row of the time series is recorded;
+- the supervisor: phase 1 (stabilizer-velocity tracking) on straight pipe; phase 2 (VVA + error
+  check) from the moment the filter puts the robot inside the approach window of CT_k with
+  probability ``filter.switch_probability``, with the action CT_k asks for; back to phase 1 when
+  the error check completes, k + 1; at the END entry, stop with the robot's front
+  ``controller.standoff_m`` before the end (the paper's experiment: ~14 in), steered by the
+  filter's estimate.
+
+The robot's knowledge is the MAP (``plan.route``); the plant and the sensors see the TRUTH world
+(``pipebot.core.world``: map lengths perturbed by the scenario). Failures are outcomes: a jam, a wrong
+turn, getting lost, an empty battery, the front hitting the end, a time limit or a non-finite state
+end the run with ``success: false`` and a ``failure`` reason.
+
+Random streams (``numpy.random.Generator.spawn`` of the seed's generator, in this order): world
+(length errors), plant (gyro noise), rangers, filter, faults (slip bursts). Adding a sensor does not
+change the process noise.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipebot import __version__
+from pipebot.core import metrics
+from pipebot.core.control import Phase1, Phase2, Stop
+from pipebot.core.drive import Event, MotionStepper, initial_motion_state, make_motion_model
+from pipebot.core.dynamics import X
+from pipebot.core.pf import ParticleFilter, approach_window
+from pipebot.core.route import ConfigType
+from pipebot.core.sensors import EncoderModel, RangerModel, rate_period_ticks
+from pipebot.core.simresult import PHASE_CONFIG, PHASE_STOP, PHASE_TRACK, SimEvent, SimulationResult
+from pipebot.core.truth_table import truth_range_table
+from pipebot.core.ultrasonic import Beam, beam_reach, cast_range, mission_range_table, pipe_geometry
+from pipebot.core.world import truth_route
+
+COLUMNS = (
+    "t_s", "s_true_m", "s_true_map_m", "s_est_m", "s_std_m", "x_m", "y_m", "z_m", "v_m_per_s",
+    "v_target_m_per_s", "phi_rad", "psi_rad", "heading_error_rad", "wheel_speed_1_rad_per_s",
+    "wheel_speed_2_rad_per_s", "wheel_speed_3_rad_per_s", "range_m", "range_expected_m", "phase",
+    "ct_index", "energy_wh",
+)
+_C = {name: i for i, name in enumerate(COLUMNS)}
+
+WRONG_TURN_TOLERANCE_M = 0.25  # a turn begun farther than this from the fitting is a wrong turn
+LOST_ERROR_M = 1.0  # estimate this far from the truth ...
+LOST_TIME_S = 20.0  # ... for this long: the robot is lost
+STOP_APPROACH_M = 1.0  # hand over to the stop controller this far before the stop point
+SETTLED_SPEED_M_PER_S = 0.005  # stopped: slower than this ...
+SETTLED_TIME_S = 1.0  # ... for this long
+SLIP_BURST_DURATION_S = 1.0
+SLIP_BURST_ODOMETRY_GAIN = 1.3  # wheels spin: the encoders read 30 % more than the robot moves
+SNAPSHOT_PERIOD_S = 1.0
+SNAPSHOT_PARTICLES = 200
+RECORD_EVERY_READINGS = 4  # one time-series row every 4th ranger reading (~4 Hz)
+
+
+def _measure(params, distance_m: float, rng: np.random.Generator) -> float:
+    """One ranger reading for a geometric echo distance (scalar form of RangerModel.measure).
+
+    Draws in the same order as :meth:`pipebot.core.sensors.RangerModel.measure` (normal, uniform,
+    spurious uniform, dropout uniform), so both give the same reading from the same generator.
+    """
+    per_m, zmin, zmax, noise, res, p_spur, p_drop = params
+    clean = distance_m * per_m
+    if not clean < zmax:  # also NaN/inf: no echo
+        clean = zmax
+    clean = max(clean, zmin)
+    no_echo = clean >= zmax
+    z = clean + noise * rng.standard_normal()
+    u = rng.random()
+    spurious = rng.uniform(zmin, zmax)
+    if u < p_spur:
+        z = spurious
+    dropout = rng.random() < p_drop
+    if res > 0:
+        z = round(z / res) * res
+    z = min(max(z, zmin), zmax)
+    if (no_echo and u >= p_spur) or dropout:
+        z = zmax
+    return z
+
+
+@dataclass(frozen=True)
+class _Target:
+    """The supervisor's current command and what it is for."""
+
+    phase: int
+    command: np.ndarray
+    ct_index: int
+
+
+class Simulation:
+    """One closed-loop run of a planned mission; step it with :meth:`run`, read :meth:`result`.
+
+    Parameters
+    ----------
+    plan : pipebot.core.planning.Plan
+        The mission, planned (its route is the robot's map).
+    seed : int
+        Seed of every random stream (the run is reproducible from it and the mission).
+    n_particles : int, optional
+        Overrides ``filter.n_particles``.
+    mission_text : str
+        The mission file's text; its SHA-256 goes into the summary.
+    use_filter : bool
+        False replaces the particle filter by dead reckoning from the encoders (for comparison).
+    map_table : RangeTable, optional
+        The map's expected readings (``mission_range_table(plan.route, sensors)``), if already
+        computed (it depends only on the plan: a campaign computes it once).
+    """
+
+    def __init__(self, plan, *, seed: int, n_particles: int | None = None, mission_text: str = "",
+                 use_filter: bool = True, map_table=None):
+        m = plan.mission
+        self.plan, self.mission, self.seed = plan, m, int(seed)
+        self.mission_text = mission_text
+        rng_world, self.rng_plant, self.rng_ranger, rng_filter, self.rng_faults = \
+            np.random.default_rng(self.seed).spawn(5)
+        map_route = plan.route
+        seg0 = map_route.segments[0]
+        self.world = truth_route(plan.pieces, rng=rng_world,
+                                 length_error_frac=m.scenario.map_length_error_frac,
+                                 start_m=tuple(seg0.start_m), start_tangent=tuple(seg0.tangent))
+        truth = self.world.route
+        self.map_route, self.truth_route = map_route, truth
+        ctl = m.controller
+        self.model = make_motion_model(m.robot, ctl, truth, gyro=m.sensors.gyro, medium=m.sensors.medium)
+        self.dt_s = self.model.dt_s
+        start_truth = float(m.scenario.start_s_m)
+        if not 0.0 <= start_truth < truth.length_m:
+            raise ValueError(f"scenario.start_s_m must lie on the route, got {start_truth}")
+        state = initial_motion_state(self.model, s_m=start_truth,
+                                     phi_rad=math.radians(m.scenario.initial_phi_deg),
+                                     psi_rad=math.radians(m.scenario.initial_psi_deg))
+        # Rangers: readings from the truth geometry; the filter's table from the map.
+        self.rangers = [RangerModel.from_config(u, m.sensors, dropout_prob=m.scenario.dropout_prob,
+                                                spurious_prob=m.scenario.spurious_prob)
+                        for u in m.sensors.ultrasonic]
+        # Both tables in reported metres; the truth one is turned back into geometric distances.
+        self.map_table = map_table if map_table is not None else mission_range_table(map_route, m.sensors)
+        self._per_metre = np.array([r.reading_per_metre for r in self.rangers])
+        self.truth_table, self.n_cast = self._truth_table(m.sensors)
+        self.period_ticks = max(rate_period_ticks(r.rate_hz, self.dt_s) for r in self.rangers)
+        self.stepper = MotionStepper(self.model, state, max_ticks=self.period_ticks, record_every=0)
+        self.encoder = EncoderModel(m.sensors.encoders.counts_per_rev, m.robot.wheel_radius_m)
+        self.use_filter = use_filter
+        self.pf = ParticleFilter(map_route, self.map_table, m.filter, n_particles, rng=rng_filter,
+                                 range_noise_std_m=[r.noise_std_m for r in self.rangers],
+                                 min_range_m=[r.min_range_m for r in self.rangers],
+                                 start_s_m=float(self.world.truth_to_map_s(start_truth)))
+        self.n_particles = self.pf.n
+        self.dead_reckoning_s = float(self.world.truth_to_map_s(start_truth))
+        self._counts_per_rad = m.sensors.encoders.counts_per_rev / (2.0 * math.pi)
+        self._metres_per_count = self.encoder.metres_per_count
+        self._counts = self._read_counts()
+        self._est = (float(self.world.truth_to_map_s(start_truth)), float(m.filter.init_std_m))
+        self._z = np.zeros(len(self.rangers))
+        self._ranger_params = [(r.reading_per_metre, r.min_range_m, r.max_range_m, r.noise_std_m,
+                                r.resolution_m, r.spurious_prob, r.dropout_prob) for r in self.rangers]
+        self._n_readings = 0
+        self._slip_rate = m.scenario.slip_burst_rate_per_m
+        self._kidnap_cfg = m.scenario.kidnap
+        # Supervisor.
+        self.ct = map_route.ct
+        self.k = 0
+        self.cruise = ctl.speed_m_per_s
+        self.bend_speed = ctl.bend_speed_m_per_s or ctl.speed_m_per_s
+        self.stop_s_map = self.ct[-1].s_m - ctl.standoff_m - m.robot.front_offset_m
+        self._track_cmd = Phase1(self.cruise).as_array()
+        self.target = _Target(PHASE_TRACK, self._track_cmd, 0)
+        self._windows = [approach_window(map_route, i, m.filter) for i in range(len(self.ct) - 1)]
+        self._switch_p = m.filter.switch_probability
+        self._straight_until: float | None = None
+        self.switch_errors: list[float | None] = [None] * (len(self.ct) - 1)
+        self.passed = 0
+        self.wrong_turns = 0
+        self.failure: str | None = None
+        self.failure_detail = ""
+        self.events: list[SimEvent] = []
+        self.reached_goal = False
+        self._stopped_since_tick: int | None = None
+        self._lost_since_tick: int | None = None
+        self._slip_until_tick = -1
+        self._kidnapped = False
+        self.tick = 0
+        self.done = False
+        limit = m.scenario.duration_limit_s
+        if limit is None:
+            limit = 3.0 * plan.estimated_duration_s + 60.0
+        self.time_limit_s = float(limit)
+        self.battery_wh = m.scenario.battery_capacity_wh or m.robot.battery_capacity_wh
+        self._battery_j = self.battery_wh * 3600.0
+        n_rows = int(self.time_limit_s / (RECORD_EVERY_READINGS * self.period_ticks * self.dt_s)) + 8
+        self._rows = np.zeros((n_rows, len(COLUMNS)))
+        self._n = 0
+        self._snap_every = max(1, round(SNAPSHOT_PERIOD_S / (RECORD_EVERY_READINGS * self.period_ticks * self.dt_s)))
+        self._snap_t: list[float] = []
+        self._snap_s: list[np.ndarray] = []
+        self._last_range = self.rangers[0].max_range_m
+        self._record(self.truth_table.expected(start_truth, 0))
+        self.wall_time_s = 0.0
+
+    def _truth_table(self, sensors):
+        """The truth world's readings: the map's table shifted fitting by fitting (truth_table)."""
+        beams = [Beam.from_config(u, range_scale=1.0 / r.reading_per_metre)
+                 for u, r in zip(sensors.ultrasonic, self.rangers, strict=True)]
+        reaches = [beam_reach(b) for b in beams]
+        ahead, behind = max(r[0] for r in reaches), max(r[1] for r in reaches)
+        if self.truth_route is self.map_route or self.world.length_factors == tuple(1.0 for _ in self.world.length_factors):
+            return self.map_table, 0
+        geometry = None
+
+        def cast(s_m):
+            nonlocal geometry
+            if geometry is None:
+                geometry = pipe_geometry(self.truth_route, open_length_m=max(ahead, behind) + 2.0)
+            return np.array([cast_range(self.truth_route, b, s_m, geometry=geometry) * k
+                             for b, k in zip(beams, self._per_metre, strict=True)])
+
+        return truth_range_table(self.map_table, self.map_route, self.truth_route, ahead, behind, cast)
+
+    # ------------------------------------------------------------------ public
+
+    @property
+    def t_s(self) -> float:
+        return self.tick * self.dt_s
+
+    @property
+    def s_m(self) -> float:
+        return float(self.stepper.x[X.S])
+
+    @property
+    def ct_index(self) -> int:
+        return self.k
+
+    @property
+    def n_ct(self) -> int:
+        return len(self.ct)
+
+    @property
+    def progress(self) -> float:
+        if self.done:
+            return 1.0
+        return min(1.0, max(self.s_m / self.truth_route.length_m, self.t_s / self.time_limit_s))
+
+    def run(self, sim_seconds: float | None = None) -> None:
+        """Advance by ``sim_seconds`` of simulated time (None: to the end of the mission)."""
+        t_end = math.inf if sim_seconds is None else self.t_s + sim_seconds
+        t0 = time.perf_counter()
+        try:
+            while not self.done and self.t_s < t_end:
+                self._reading_step()
+        finally:
+            self.wall_time_s += time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ one reading period
+
+    def _read_counts(self) -> list[int]:
+        x = self.stepper.x
+        k = self._counts_per_rad
+        return [math.floor(x[X.ANGLE1] * k), math.floor(x[X.ANGLE2] * k), math.floor(x[X.ANGLE3] * k)]
+
+    def _reading_step(self) -> None:
+        left = self.period_ticks
+        st = self.stepper
+        while left > 0 and not self.done:
+            ticks, event, _ = st.step(self.target.command, left, self.rng_plant, True)
+            self.tick += ticks
+            left -= ticks
+            if event != Event.NONE:
+                self._on_event(Event(event))
+            if ticks == 0 and event == Event.NONE:  # pragma: no cover - the kernel always advances
+                break
+        if self.done:
+            self._record(self._expected_now())
+            return
+        self._sense_and_decide()
+
+    def _on_event(self, event: Event) -> None:
+        if event == Event.DONE and self.target.phase == PHASE_CONFIG:
+            e = self.ct[self.k]
+            self._event("configuration_passed", f"CT{e.index} {e.type.value} {e.action.value} passed", e.index)
+            self.passed += 1
+            self.k += 1
+            self.target = _Target(PHASE_TRACK, self._track_cmd, self.k)
+            self._event("phase", "phase 1 (stabilizer-velocity tracking)", self.k)
+        elif event == Event.JAM:
+            self._fail("wrong_turn" if self.wrong_turns else "jam", "the robot jammed against the pipe wall")
+        elif event == Event.END_HIT:
+            self._fail("hit_end", "the robot's front reached the end of the pipe")
+        elif event == Event.NONFINITE:
+            self._fail("diverged", "the simulated state became non-finite")
+
+    def _expected_now(self) -> float:
+        return float(self.truth_table.expected(self.s_m, 0))
+
+    def _sense_and_decide(self) -> None:
+        x = self.stepper.x
+        # Encoders -> odometry: the mean of the three wheels' counts (slip shows as odometry error;
+        # a slip burst makes the wheels spin, so the counts exceed the motion).
+        counts = self._read_counts()
+        c0 = self._counts
+        delta = ((counts[0] - c0[0]) + (counts[1] - c0[1]) + (counts[2] - c0[2])) * self._metres_per_count / 3.0
+        self._counts = counts
+        rate = self._slip_rate
+        if rate > 0 and self.tick > self._slip_until_tick:
+            if self.rng_faults.random() < rate * abs(delta):
+                self._slip_until_tick = self.tick + round(SLIP_BURST_DURATION_S / self.dt_s)
+                self._event("slip_burst", "wheel-slip burst: odometry reads long")
+        if self.tick <= self._slip_until_tick:
+            delta *= SLIP_BURST_ODOMETRY_GAIN
+        # Kidnap: the robot is moved without telling it.
+        kid = self._kidnap_cfg
+        if kid is not None and not self._kidnapped and self.tick * self.dt_s >= kid.at_time_s:
+            self._kidnap(kid.to_s_m)
+        # Rangers read the truth geometry.
+        s_true = float(x[X.S])
+        tab = self.truth_table
+        z = self._z
+        expected0 = 0.0
+        for i, r in enumerate(self._ranger_params):
+            e = float(np.interp(s_true, tab.s_m, tab.range_m[i]))
+            if i == 0:
+                expected0 = e
+            z[i] = _measure(r, e, self.rng_ranger)
+        self._last_range = z[0]
+        # Filter (or dead reckoning).
+        self.dead_reckoning_s += delta
+        if self.use_filter:
+            self.pf.predict(delta)
+            self.pf.update(z)
+            self._est = self.pf.estimate()
+        else:
+            self._est = (self.dead_reckoning_s, 0.0)
+        self._supervise()
+        self._n_readings += 1
+        if self._n_readings % RECORD_EVERY_READINGS == 0:
+            self._record(expected0)
+        self._check_outcomes()
+
+    def _prob_in_window(self, lo: float, hi: float) -> float:
+        if self.use_filter:
+            return self.pf.prob_in_window(lo, hi)
+        return 1.0 if lo <= self.dead_reckoning_s <= hi else 0.0
+
+    def _supervise(self) -> None:
+        mean, std = self._est
+        if self.target.phase != PHASE_TRACK:
+            if self.target.phase == PHASE_STOP:
+                self.target = _Target(PHASE_STOP, Stop(self.stop_s_map, mean, self.cruise).as_array(), self.k)
+            elif self._straight_until is not None and mean >= self._straight_until:
+                # a configuration passed straight (tee/cross run, reducer): phase 2 keeps the
+                # stabilizer's law with equal wheel speeds and ends once the robot is through it
+                self._straight_until = None
+                self._on_event(Event.DONE)
+            return
+        e = self.ct[self.k]
+        if e.type is ConfigType.END:
+            if mean >= self.stop_s_map - STOP_APPROACH_M:
+                self.target = _Target(PHASE_STOP, Stop(self.stop_s_map, mean, self.cruise).as_array(), self.k)
+                self._event("phase", f"stop: {self.mission.controller.standoff_m:.3f} m before the end", e.index)
+            return
+        lo, hi = self._windows[self.k]
+        if mean + 6.0 * std + 0.05 < lo:
+            return  # the window is out of the belief's reach: nothing to decide yet
+        if mean > hi or self._prob_in_window(lo, hi) >= self._switch_p:
+            s_true_map = float(self.world.truth_to_map_s(self.s_m))
+            self.switch_errors[self.k] = mean - s_true_map
+            turning = e.action.value.startswith("turn")
+            if turning and abs(s_true_map - lo) > WRONG_TURN_TOLERANCE_M:
+                self.wrong_turns += 1
+                self._event("wrong_turn", f"CT{e.index}: turn begun {s_true_map - lo:+.2f} m from the fitting",
+                            e.index)
+            if turning:
+                cmd = Phase2.from_ct(e, self.bend_speed, vva=self.mission.controller.vva).as_array()
+            else:
+                cmd = self._track_cmd
+                self._straight_until = e.s_m + e.length_m
+            self.target = _Target(PHASE_CONFIG, cmd, self.k)
+            self._event("phase", f"phase 2 at CT{e.index} ({e.type.value}, {e.action.value})", e.index)
+
+    def _check_outcomes(self) -> None:
+        x = self.stepper.x
+        if self.tick * self.dt_s >= self.time_limit_s:
+            self._fail("time_limit", f"time limit of {self.time_limit_s:.0f} s reached")
+            return
+        if x[X.ENERGY_J] >= self._battery_j:
+            self._fail("battery_empty", "the battery is empty")
+            return
+        err = abs(self._est[0] - float(np.interp(x[X.S], self.world.truth_breaks_m, self.world.map_breaks_m)))
+        if err > LOST_ERROR_M:
+            if self._lost_since_tick is None:
+                self._lost_since_tick = self.tick
+            elif (self.tick - self._lost_since_tick) * self.dt_s >= LOST_TIME_S:
+                self._fail("lost", f"the position estimate was off by more than {LOST_ERROR_M} m "
+                                   f"for {LOST_TIME_S:.0f} s")
+                return
+        else:
+            self._lost_since_tick = None
+        if self.target.phase == PHASE_STOP:
+            if abs(x[X.V]) < SETTLED_SPEED_M_PER_S:
+                if self._stopped_since_tick is None:
+                    self._stopped_since_tick = self.tick
+                elif (self.tick - self._stopped_since_tick) * self.dt_s >= SETTLED_TIME_S:
+                    self.reached_goal = True
+                    self._event("goal", f"stopped {self.final_distance_to_end_m():.3f} m before the end",
+                                self.ct[-1].index)
+                    self._record(self._expected_now())
+                    self.done = True
+            else:
+                self._stopped_since_tick = None
+
+    def _kidnap(self, to_s_m: float) -> None:
+        from pipebot.core.dynamics import X as _X
+
+        truth = self.truth_route
+        s = min(max(float(to_s_m), 0.0), truth.length_m - 1e-3)
+        x = self.stepper.x
+        x[_X.S] = s
+        x[_X.SEGMENT] = int(truth.segment_index(s))
+        self._kidnapped = True
+        self._event("kidnap", f"robot moved to s = {s:.2f} m without telling it")
+
+    def _fail(self, reason: str, detail: str) -> None:
+        if self.failure is None:
+            self.failure = reason
+            self.failure_detail = detail
+            self._event("failure", f"{reason}: {detail}", self.k)
+        self.done = True
+
+    def _event(self, kind: str, message: str, ct_index: int = -1) -> None:
+        self.events.append(SimEvent(self.t_s, kind, message, ct_index))
+
+    def final_distance_to_end_m(self) -> float:
+        return self.truth_route.length_m - (self.s_m + self.mission.robot.front_offset_m)
+
+    # ------------------------------------------------------------------ recording
+
+    def _record(self, expected_range: float) -> None:
+        x = self.stepper.x
+        if self._n >= self._rows.shape[0]:
+            self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
+        if not np.all(np.isfinite(x[:X.ENERGY_J + 1])):
+            return  # a non-finite state is a failure (reported), never a recorded row
+        s = float(x[X.S])
+        mean, std = self._est
+        row = self._rows[self._n]
+        row[_C["t_s"]] = self.tick * self.dt_s
+        row[_C["s_true_m"]] = s
+        row[_C["s_true_map_m"]] = float(self.world.truth_to_map_s(s))
+        row[_C["s_est_m"]] = mean
+        row[_C["s_std_m"]] = std
+        row[_C["x_m"]:_C["z_m"] + 1] = self.truth_route.position(s)
+        row[_C["v_m_per_s"]] = x[X.V]
+        row[_C["v_target_m_per_s"]] = self.target.command[1] if self.target.phase != PHASE_STOP else 0.0
+        row[_C["phi_rad"]] = x[X.PHI]
+        row[_C["psi_rad"]] = x[X.PSI]
+        row[_C["heading_error_rad"]] = math.hypot(x[X.PHI], x[X.PSI])
+        row[_C["wheel_speed_1_rad_per_s"]:_C["wheel_speed_3_rad_per_s"] + 1] = x[X.W1:X.W3 + 1]
+        row[_C["range_m"]] = self._last_range
+        row[_C["range_expected_m"]] = expected_range
+        row[_C["phase"]] = self.target.phase
+        row[_C["ct_index"]] = self.k
+        row[_C["energy_wh"]] = x[X.ENERGY_J] / 3600.0
+        if self._n % self._snap_every == 0 and self.use_filter:
+            ms = np.sort(self.pf.map_s())
+            step = max(1, ms.size // SNAPSHOT_PARTICLES)
+            self._snap_t.append(row[0])
+            self._snap_s.append(ms[::step][:SNAPSHOT_PARTICLES].copy())
+        self._n += 1
+
+    # ------------------------------------------------------------------ result
+
+    def result(self, *, wall_time_s: float | None = None, interrupted: bool = False) -> SimulationResult:
+        """The run's time series, events and summary (also for an unfinished run)."""
+        rows = self._rows[:self._n]
+        cols = {name: rows[:, i].copy() for i, name in enumerate(COLUMNS)}
+        for name in ("phase", "ct_index"):
+            cols[name] = cols[name].astype(np.int64)
+        failure = self.failure
+        if interrupted and failure is None and not self.reached_goal:
+            failure = "interrupted"
+        wall = self.wall_time_s if wall_time_s is None else wall_time_s
+        summary = self._summary(cols, failure, wall)
+        if self._snap_s:
+            m = min(len(s) for s in self._snap_s)
+            snaps = np.array([s[:m] for s in self._snap_s])
+        else:
+            snaps = np.zeros((0, 0))
+        return SimulationResult(cols, tuple(self.events), summary, np.array(self._snap_t), snaps,
+                                self.truth_route, self.map_route)
+
+    def _summary(self, cols, failure, wall_time_s) -> dict:
+        t = cols["t_s"]
+        sim_time = float(t[-1]) if t.size else 0.0
+        err = cols["s_est_m"] - cols["s_true_map_m"]
+        phi, psi = cols["phi_rad"], cols["psi_rad"]
+        # settling of the initial deviations: over phase 1 before the first configuration (phase 2
+        # turns the robot relative to the pipe on purpose)
+        first_change = np.flatnonzero(cols["phase"] != PHASE_TRACK)
+        upto = int(first_change[0]) if first_change.size else t.size
+        settle = metrics.settling_time_s(t[:upto], phi[:upto], psi[:upto]) if upto > 1 else None
+        # speed tracking: phase 1 rows after settling, at least 2 s after the last phase change
+        phase = cols["phase"]
+        change = np.r_[True, phase[1:] != phase[:-1]]
+        t_change = np.maximum.accumulate(np.where(change, t, -np.inf))
+        mask = (phase == PHASE_TRACK) & (t - t_change >= 2.0)
+        if settle is not None:
+            mask &= t >= settle
+        v_err = cols["v_m_per_s"][mask] - cols["v_target_m_per_s"][mask]
+        success = failure is None and self.reached_goal
+        final_gap = self.final_distance_to_end_m() if self.reached_goal or failure is None else None
+        r = metrics.round_or_none
+        n_cfg = len(self.ct) - 1
+        return {
+            "mission": self.mission.name,
+            "success": bool(success),
+            "reached_goal": bool(self.reached_goal),
+            "failure": failure,
+            "failure_detail": self.failure_detail or None,
+            "sim_time_s": r(sim_time, 4),
+            "wall_time_s": r(wall_time_s, 4),
+            "realtime_factor": r(sim_time / wall_time_s, 1) if wall_time_s > 0 else None,
+            "configurations_total": n_cfg,
+            "configurations_passed": self.passed,
+            "wrong_turns": self.wrong_turns,
+            "final_distance_to_end_m": r(final_gap),
+            "localization_rmse_m": r(metrics.rmse(err)),
+            "localization_max_error_m": r(metrics.max_abs(err)),
+            "switch_errors_m": [r(e) for e in self.switch_errors],
+            "stabilization_settling_time_s": r(settle, 4),
+            "max_abs_phi_deg": r(None if phi.size == 0 else math.degrees(metrics.max_abs(phi)), 4),
+            "max_abs_psi_deg": r(None if psi.size == 0 else math.degrees(metrics.max_abs(psi)), 4),
+            "velocity_tracking_rmse_m_per_s": r(metrics.rmse(v_err)),
+            "energy_wh": r(float(cols["energy_wh"][-1]) if t.size else 0.0),
+            "route_length_m": r(self.map_route.length_m),
+            "truth_route_length_m": r(self.truth_route.length_m),
+            "n_particles": self.n_particles if self.use_filter else 0,
+            "localization": "particle_filter" if self.use_filter else "dead_reckoning",
+            "seed": self.seed,
+            "pipebot_version": __version__,
+            "mission_sha256": hashlib.sha256(self.mission_text.encode("utf-8")).hexdigest(),
+        }
