@@ -14,3 +14,10 @@ sensors:
   medium: water
 controller:
   speed_m_per_s: 0.2
+  # Gains produced by `pipebot tune pid missions/bend-90.yaml`
+  # (10 Hz bandwidth, margins 17.5 dB / 82.3 deg), then `pipebot tune lqr` on this file
+  # (2 s target: settles in 0.115 s from phi = psi = 10 deg in the
+  # nonlinear loop; the 0.7 damping ratio sets the weights). Re-running either reproduces them.
+  lqr: {max_angle_deg: 2.0, max_rate_deg_per_s: 40.0, max_wheel_force_n: 1.252}
+  pid: {kp_v_per_rad_per_s: 0.7583, ki_v_per_rad: 16.5, kd_v_s2_per_rad: 0.0,
+        derivative_filter_hz: 20.0}
