@@ -348,6 +348,7 @@ class Ctl(IntEnum):
     GYRO_TURN = 19  # last measured rate about the turn axis [rad/s]
     W_CMD_PHI = 20  # body rates commanded by the stabilizer's reference model [rad/s]
     W_CMD_PSI = 21
+    CMD_KIND = 22  # command kind at the last tick (a new Phase2 command restarts the error check)
 
 
 N_CTL = len(Ctl)
@@ -448,6 +449,11 @@ def controller_tick(cp, x, cmd, cs, noise_phi, noise_psi, geo, volts):
     r = cp[30]
     rho = cp[18]
     kind = int(cmd[0])
+    if kind == 2 and cs[22] != 2.0:
+        # a new phase-2 command: the error check measures this configuration's rotation afresh
+        cs[14] = 0.0
+        cs[15] = 0.0
+    cs[22] = kind
     gphi = x[3] + cp[23] + cp[24] * noise_phi
     gpsi = x[5] + cp[23] + cp[24] * noise_psi
     # position estimate: true, or the chunk's estimate carried by wheel odometry

@@ -133,7 +133,8 @@ def _make_loop(fingerprint: int):
         geo = ctl_work[0]
         volts = ctl_work[1]
         cs[17] = (x[9] + x[10] + x[11]) / 3.0
-        done0 = cs[15]
+        # a chunk that starts a new phase-2 command restarts the error check (controller_tick)
+        done0 = 0.0 if (cmd[0] == 2.0 and cs[22] != 2.0) else cs[15]
         n_rec = 0
         event = 0
         n = 0

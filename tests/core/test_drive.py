@@ -239,3 +239,26 @@ def test_stepper_gives_the_same_numbers_as_advance():
     np.testing.assert_array_equal(stepper.state.plant, one.state.plant)
     with pytest.raises(ValueError, match="n_ticks"):
         stepper.step(cmd, 14, rng)
+
+
+def test_consecutive_turns_each_restart_the_error_check():
+    """Two elbows in a row: the second phase 2 measures its own rotation (regression)."""
+    from pipebot.io.mission_file import load_mission_text, plan_loaded
+
+    text = """
+schema_version: 1
+name: s-bend
+route:
+  - {type: straight, length_m: 2.0, diameter_m: 0.30}
+  - {type: bend, angle_deg: 45, radius_d: 1.5, direction: left}
+  - {type: straight, length_m: 3.0}
+  - {type: bend, angle_deg: 45, radius_d: 1.5, direction: right}
+  - {type: straight, length_m: 3.0}
+  - {type: end}
+"""
+    plan = plan_loaded(load_mission_text(text))
+    res = run_drive(plan, plan.mission, rng=np.random.default_rng(0), record_every=0)
+    assert res.failure is None and res.reached_goal
+    assert [c.passed for c in res.configurations] == [True, True]
+    for c in res.configurations:
+        assert abs(c.measured_rotation_deg - 45.0) < 5.0
