@@ -55,9 +55,10 @@ COLUMNS = (
 _C = {name: i for i, name in enumerate(COLUMNS)}
 
 WRONG_TURN_TOLERANCE_M = 0.25  # a turn begun farther than this from the fitting is a wrong turn
-LOST_ERROR_M = 1.0  # estimate this far from the truth ...
-LOST_TIME_S = 20.0  # ... for this long: the robot is lost
-STOP_APPROACH_M = 1.0  # hand over to the stop controller this far before the stop point
+LOST_ERROR_M = 3.0  # estimate this far from the truth ...
+LOST_TIME_S = 30.0  # ... for this long: the robot is lost
+STOP_APPROACH_M = 1.0
+SWITCH_MAX_STD_M = 1.5  # the supervisor acts only on a belief at least this concentrated  # hand over to the stop controller this far before the stop point
 SETTLED_SPEED_M_PER_S = 0.005  # stopped: slower than this ...
 SETTLED_TIME_S = 1.0  # ... for this long
 SLIP_BURST_DURATION_S = 1.0
@@ -117,13 +118,16 @@ class Simulation:
         The mission file's text; its SHA-256 goes into the summary.
     use_filter : bool
         False replaces the particle filter by dead reckoning from the encoders (for comparison).
+    record_filter_inputs : bool
+        Keep every odometry increment and reading fed to the filter (``filter_inputs``), to replay
+        the filter alone (the simulate benchmark).
     map_table : RangeTable, optional
         The map's expected readings (``mission_range_table(plan.route, sensors)``), if already
         computed (it depends only on the plan: a campaign computes it once).
     """
 
     def __init__(self, plan, *, seed: int, n_particles: int | None = None, mission_text: str = "",
-                 use_filter: bool = True, map_table=None):
+                 use_filter: bool = True, map_table=None, record_filter_inputs: bool = False):
         m = plan.mission
         self.plan, self.mission, self.seed = plan, m, int(seed)
         self.mission_text = mission_text
@@ -171,6 +175,7 @@ class Simulation:
         self._ranger_params = [(r.reading_per_metre, r.min_range_m, r.max_range_m, r.noise_std_m,
                                 r.resolution_m, r.spurious_prob, r.dropout_prob) for r in self.rangers]
         self._n_readings = 0
+        self.filter_inputs: list[tuple[float, np.ndarray]] | None = [] if record_filter_inputs else None
         self._slip_rate = m.scenario.slip_burst_rate_per_m
         self._kidnap_cfg = m.scenario.kidnap
         # Supervisor.
@@ -339,6 +344,8 @@ class Simulation:
         self._last_range = z[0]
         # Filter (or dead reckoning).
         self.dead_reckoning_s += delta
+        if self.filter_inputs is not None:
+            self.filter_inputs.append((delta, z.copy()))
         if self.use_filter:
             self.pf.predict(delta)
             self.pf.update(z)
@@ -367,6 +374,8 @@ class Simulation:
                 self._straight_until = None
                 self._on_event(Event.DONE)
             return
+        if std > SWITCH_MAX_STD_M:
+            return  # a diffuse belief (e.g. just after a recovery injection) decides nothing
         e = self.ct[self.k]
         if e.type is ConfigType.END:
             if mean >= self.stop_s_map - STOP_APPROACH_M:

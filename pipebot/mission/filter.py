@@ -62,10 +62,11 @@ class FilterConfig(Config):
         "(sensor resetting); the rest are uniform over the route (AMCL). 0: pure AMCL.",
     )
     switch_lead_m: float = Field(
-        0.10,
+        0.0,
         ge=0,
         description="A fitting's switch point lies this far before its entry (robot centre) [m]; the "
-        "route's end's is the controller's stand-off before the end.",
+        "route's end's is the controller's stand-off before the end. Default 0: phase 2's VVA assumes "
+        "it starts at the entry (10 cm early jams a tee-branch turn).",
     )
     approach_window_m: float = Field(
         0.05,

@@ -1,0 +1,81 @@
+"""Speed of the closed loop on the reference mission, against the filter alone.
+
+Runs ``missions/network-reference-1km.yaml`` (1.1 km, 25 configurations, 0.3 m/s, 1000 particles)
+once, recording every odometry increment and ranger reading fed to the particle filter, then replays
+those inputs into a fresh filter (same seed stream) and times its updates alone: the floor the rest of
+the loop adds to. Prints JSON::
+
+    {"sim_time_s", "wall_time_s", "realtime_factor", "filter_alone_wall_time_s", "loop_over_filter",
+     "readings", "success", "failure", "configurations_passed"}
+
+The map's range table is computed (or read from the cache) before timing; numba's kernels are
+compiled (or loaded from its cache) by a short warm-up run first.
+
+    python benchmarks/bench_simulate.py [--mission PATH] [--seed N] [--particles N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipebot.core.pf import ParticleFilter
+from pipebot.core.simulate import Simulation
+from pipebot.io.cache import map_range_table
+from pipebot.io.mission_file import load_mission, plan_loaded
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mission", default=str(ROOT / "missions" / "network-reference-1km.yaml"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--particles", type=int, default=1000)
+    args = ap.parse_args()
+    plan = plan_loaded(load_mission(args.mission))
+    table = map_range_table(plan)
+    warm = Simulation(plan, seed=args.seed, n_particles=args.particles, map_table=table)
+    warm.run(2.0)  # compile / load the kernels
+    sim = Simulation(plan, seed=args.seed, n_particles=args.particles, map_table=table,
+                     record_filter_inputs=True)
+    t0 = time.perf_counter()
+    sim.run()
+    wall = time.perf_counter() - t0
+    summary = sim.result(wall_time_s=wall).summary
+    # the filter alone, fed the same inputs
+    rng_filter = np.random.default_rng(args.seed).spawn(5)[3]
+    m = plan.mission
+    pf = ParticleFilter(plan.route, table, m.filter, args.particles, rng=rng_filter,
+                        range_noise_std_m=[r.noise_std_m for r in sim.rangers],
+                        min_range_m=[r.min_range_m for r in sim.rangers],
+                        start_s_m=float(sim.world.truth_to_map_s(m.scenario.start_s_m)))
+    inputs = sim.filter_inputs
+    t1 = time.perf_counter()
+    for delta, z in inputs:
+        pf.predict(delta)
+        pf.update(z)
+        pf.estimate()
+    alone = time.perf_counter() - t1
+    print(json.dumps({
+        "mission": m.name,
+        "sim_time_s": round(summary["sim_time_s"], 2),
+        "wall_time_s": round(wall, 3),
+        "realtime_factor": round(summary["sim_time_s"] / wall, 1),
+        "filter_alone_wall_time_s": round(alone, 3),
+        "loop_over_filter": round(wall / alone, 2),
+        "readings": len(inputs),
+        "n_particles": args.particles,
+        "success": summary["success"],
+        "failure": summary["failure"],
+        "configurations_passed": summary["configurations_passed"],
+        "configurations_total": summary["configurations_total"],
+    }, indent=2))
+
+
+if __name__ == "__main__":
+    main()
