@@ -19,7 +19,7 @@ ESS < N/2. The stretch timed has an echo in every reading (the likelihood is alw
 
 Mean microseconds per step (resampling included) over the same readings, in one run; prints
 JSON keyed by N.
-Run: ``python benchmarks/bench_pf.py`` (needs ``pip install -e .[bench]``; see docs/localization.md).
+Run: ``python benchmarks/bench_pf.py`` (needs ``pip install -e .[bench]`` and ``pip install --no-deps particles``: particles 0.4 declares numpy<2 but runs on numpy 2; see docs/localization.md).
 """
 
 from __future__ import annotations

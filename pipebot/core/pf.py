@@ -52,6 +52,7 @@ buffers, with no Python loop over particles; every random draw comes from the ``
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -289,6 +290,8 @@ class ParticleFilter:
         )
         self._terms = tuple(_Terms.of(lik, float(noise[i])) for i, lik in enumerate(self.likelihoods))
         self._grid = np.ascontiguousarray(table.s_m, dtype=float)
+        self._grid_list = self._grid.tolist()  # scalar searches: bisect beats np.searchsorted
+        self._edges_list = self.layout.edges_m.tolist()
         self._rows = [np.ascontiguousarray(table.range_m[i], dtype=float) for i in range(k)]
         self._rows_scaled = [np.ascontiguousarray(self._terms[i].scale * np.maximum(row, rmin[i]))
                              for i, row in enumerate(self._rows)]
@@ -478,8 +481,8 @@ class ParticleFilter:
                 used = True
                 x_lo, x_hi = float(x.min()), float(x.max())
                 self._x_range = (x_lo, x_hi)
-                i_lo = max(int(np.searchsorted(grid, x_lo, side="right")) - 1, 0)
-                i_hi = min(int(np.searchsorted(grid, x_hi, side="left")), grid.size - 1)
+                i_lo = max(bisect_right(self._grid_list, x_lo) - 1, 0)
+                i_hi = min(bisect_left(self._grid_list, x_hi), grid.size - 1)
             var = self._varying[k]
             if var[i_hi] == var[i_lo]:
                 # Every particle expects the same reading: one likelihood for all, no weight moves.
@@ -575,9 +578,9 @@ class ParticleFilter:
         """
         if self._x_range is None:
             return False
-        edges = self.layout.edges_m
-        k_lo = int(np.searchsorted(edges, self._x_range[0], side="right"))
-        k_hi = int(np.searchsorted(edges, self._x_range[1], side="right"))
+        edges = self._edges_list
+        k_lo = bisect_right(edges, self._x_range[0])
+        k_hi = bisect_right(edges, self._x_range[1])
         return k_lo != k_hi or k_lo % 2 == 1
 
     def _draw_injection(self, n_inject: int):

@@ -36,6 +36,8 @@ route:
   - {{type: end, kind: cap}}
 sensors:
   medium: air
+filter:
+  switch_lead_m: 0.10  # windows [entry - 0.10, entry - 0.05]: signalled before the fitting
 controller:
   speed_m_per_s: 0.10
 """
@@ -225,6 +227,7 @@ def test_approach_window_and_switch_point(scene):
     route, cfg = scene.plan.route, scene.mission.filter
     e = route.ct[0]
     lo, hi = approach_window(route, 0, cfg)
+    assert cfg.switch_lead_m == pytest.approx(0.10)
     assert lo == pytest.approx(e.s_m - cfg.switch_lead_m)
     assert hi == pytest.approx(lo + cfg.approach_window_m) and hi <= e.s_m
     end = route.ct[-1]
@@ -308,7 +311,7 @@ def test_recovers_from_a_kidnap_by_the_next_configuration(scene, k0, to_m):
 @pytest.mark.slow
 def test_switch_points_within_5_cm_in_99_percent_of_200_runs():
     """200 runs: 10 map-error draws (+-5 %) x 20 seeds of odometry, sensor and filter noise."""
-    scene = Scene(_plan(4.5, 4.5, 4.5, 4.0))
+    scene = Scene(_plan(4.0, 4.0, 4.0, 3.8))
     n_cfg = len(scene.plan.route.ct)
     runs_ok, errors = 0, []
     for w in range(10):

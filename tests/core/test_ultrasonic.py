@@ -215,3 +215,46 @@ def test_bad_beam_is_rejected():
         Beam(half_cone_rad=0.0)
     with pytest.raises(ValueError, match="min_range_m"):
         Beam(min_range_m=5.0, max_range_m=4.0)
+
+
+# ----------------------------------------------------------------------------- other sensor models
+
+
+def test_rate_limit_in_loop_ticks():
+    from pipebot.core.sensors import rate_period_ticks
+
+    assert rate_period_ticks(16.0, 1 / 200) == 13  # never faster than 16 Hz: 15.4 Hz
+    assert rate_period_ticks(16.0, 1 / 16) == 1
+    assert rate_period_ticks(50.0, 1 / 200) == 4
+    with pytest.raises(ValueError):
+        rate_period_ticks(0.0, 0.01)
+
+
+def test_encoder_counts_are_quantised_and_odometry_is_the_wheel_mean():
+    from pipebot.core.sensors import EncoderModel
+
+    enc = EncoderModel(counts_per_rev=1920, wheel_radius_m=0.04)
+    assert enc.metres_per_count == pytest.approx(2 * math.pi * 0.04 / 1920)
+    step = 2 * math.pi / 1920
+    np.testing.assert_array_equal(enc.counts([0.0, 0.99 * step, 1.01 * step, -0.5 * step]), [0, 0, 1, -1])
+    # Rolling 1 m: counts within one of 1 / metres_per_count; distance back within one count.
+    angle = 1.0 / 0.04
+    c = enc.counts(angle)
+    assert abs(float(enc.distance_m(c)) - 1.0) <= enc.metres_per_count
+    # In a bend the wheels roll 1 + (r/R) cos(beta): their mean is the centreline's distance.
+    beta = np.radians([0.0, 120.0, 240.0])
+    wheels = (1.0 + 0.5 * np.cos(beta)) / 0.04
+    assert enc.odometry_m([0, 0, 0], enc.counts(wheels)) == pytest.approx(1.0, abs=enc.metres_per_count)
+    # A slipping wheel shows its rotation, not the distance: odometry error.
+    slipping = np.array([1.0, 1.0, 1.3]) / 0.04
+    assert enc.odometry_m([0, 0, 0], enc.counts(slipping)) == pytest.approx(1.1, abs=enc.metres_per_count)
+
+
+def test_gyro_bias_and_noise():
+    from pipebot.core.sensors import GyroModel
+
+    g = GyroModel(noise_std_rad_per_s=0.002, bias_rad_per_s=0.0005)
+    m = g.measure(np.full(20000, 0.1), rng=np.random.default_rng(0))
+    assert m.mean() == pytest.approx(0.1005, abs=1e-4)
+    assert m.std() == pytest.approx(0.002, rel=0.05)
+    assert np.all(GyroModel(0.0, 0.0).measure([0.3, -0.2], rng=np.random.default_rng(0)) == [0.3, -0.2])
