@@ -99,6 +99,13 @@ controller:
         derivative_filter_hz: 20.0}
 filter:
   n_particles: 1000
+  # the ranger's known fault rates (10 % dropouts) in the likelihood's max-range term
+  z_hit: 0.78
+  z_max: 0.12
+  # Recovery off here: in a main whose fittings look alike to the ranger, re-injected particles
+  # lock onto a look-alike fitting after a long coast (measured: 1 of 8 seeds lost with uniform
+  # injection, 3 of 6 with sensor resetting, 0 of 8 without). Turn it on for kidnap scenarios.
+  recovery: false
 scenario:
   map_length_error_frac: 0.05
   dropout_prob: 0.10

@@ -550,7 +550,10 @@ class ParticleFilter:
         if cfg.recovery:
             if self._refractory > 0:
                 self._refractory -= 1
-            elif not self._in_fitting():
+            elif not self._in_fitting() and self.estimate()[1] <= cfg.recovery_max_spread_m:
+                # Only a confident belief can be surprised: after coasting (odometry alone over a
+                # long straight or an unseen fitting) the belief is wide, and the first telling
+                # reading scores low on average without the robot being lost.
                 # Bias-corrected running averages: a plain mean until 1/alpha readings are in.
                 self._n_evidence += 1
                 w_hat = math.exp(min(log_relative_evidence, 50.0))

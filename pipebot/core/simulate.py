@@ -58,7 +58,11 @@ WRONG_TURN_TOLERANCE_M = 0.25  # a turn begun farther than this from the fitting
 LOST_ERROR_M = 3.0  # estimate this far from the truth ...
 LOST_TIME_S = 30.0  # ... for this long: the robot is lost
 STOP_APPROACH_M = 1.0
-SWITCH_MAX_STD_M = 1.5  # the supervisor acts only on a belief at least this concentrated  # hand over to the stop controller this far before the stop point
+SWITCH_MAX_STD_M = 1.5  # the supervisor acts only on a belief at least this concentrated
+TURN_CUE_RAD = math.radians(1.0)  # attitude off the pipe axis by this much: the pipe is turning
+TURN_CUE_QUIET_S = 2.0  # ... counted only this long after a phase change (initial deviations, turns)
+TURN_CUE_SEARCH_M = 1.5  # look for an unseen turn this far around its mapped entry (+ 3 sigma)
+TURN_CUE_FIX_STD_M = 0.03  # position spread after a felt turn  # hand over to the stop controller this far before the stop point
 SETTLED_SPEED_M_PER_S = 0.005  # stopped: slower than this ...
 SETTLED_TIME_S = 1.0  # ... for this long
 SLIP_BURST_DURATION_S = 1.0
@@ -189,6 +193,8 @@ class Simulation:
         self._windows = [approach_window(map_route, i, m.filter) for i in range(len(self.ct) - 1)]
         self._switch_p = m.filter.switch_probability
         self._straight_until: float | None = None
+        self._last_switch_tick = 0
+        self._visible = [self._config_visible(i) for i in range(len(self.ct) - 1)]
         self.switch_errors: list[float | None] = [None] * (len(self.ct) - 1)
         self.passed = 0
         self.wrong_turns = 0
@@ -217,6 +223,13 @@ class Simulation:
         self._last_range = self.rangers[0].max_range_m
         self._record(self.truth_table.expected(start_truth, 0))
         self.wall_time_s = 0.0
+
+    def _config_visible(self, index: int) -> bool:
+        """Whether the rangers get an echo of CT entry ``index`` in the metre and a half before it."""
+        e = self.ct[index]
+        s = np.linspace(max(0.0, e.s_m - 1.5), e.s_m, 31)
+        tab = self.map_table
+        return any(bool(np.any(tab.expected(s, k) < tab.max_range_m[k] - 1e-6)) for k in range(tab.n_sensors))
 
     def _truth_table(self, sensors):
         """The truth world's readings: the map's table shifted fitting by fitting (truth_table)."""
@@ -383,23 +396,58 @@ class Simulation:
                 self._event("phase", f"stop: {self.mission.controller.standoff_m:.3f} m before the end", e.index)
             return
         lo, hi = self._windows[self.k]
+        turning = e.action.value.startswith("turn")
+        if turning and not self._visible[self.k]:
+            self._supervise_unseen(e, lo, mean, std)
+            return
         if mean + 6.0 * std + 0.05 < lo:
             return  # the window is out of the belief's reach: nothing to decide yet
         if mean > hi or self._prob_in_window(lo, hi) >= self._switch_p:
-            s_true_map = float(self.world.truth_to_map_s(self.s_m))
-            self.switch_errors[self.k] = mean - s_true_map
-            turning = e.action.value.startswith("turn")
-            if turning and abs(s_true_map - lo) > WRONG_TURN_TOLERANCE_M:
-                self.wrong_turns += 1
-                self._event("wrong_turn", f"CT{e.index}: turn begun {s_true_map - lo:+.2f} m from the fitting",
-                            e.index)
-            if turning:
-                cmd = Phase2.from_ct(e, self.bend_speed, vva=self.mission.controller.vva).as_array()
+            self._begin_phase2(e, lo, mean, turning, "")
+
+    def _begin_phase2(self, e, lo: float, mean: float, turning: bool, why: str) -> None:
+        s_true_map = float(self.world.truth_to_map_s(self.s_m))
+        self.switch_errors[self.k] = mean - s_true_map
+        if turning and abs(s_true_map - lo) > WRONG_TURN_TOLERANCE_M:
+            self.wrong_turns += 1
+            self._event("wrong_turn", f"CT{e.index}: turn begun {s_true_map - lo:+.2f} m from the fitting",
+                        e.index)
+        if turning:
+            cmd = Phase2.from_ct(e, self.bend_speed, vva=self.mission.controller.vva).as_array()
+        else:
+            cmd = self._track_cmd
+            self._straight_until = e.s_m + e.length_m
+        self.target = _Target(PHASE_CONFIG, cmd, self.k)
+        self._last_switch_tick = self.tick
+        self._event("phase", f"phase 2 at CT{e.index} ({e.type.value}, {e.action.value}){why}", e.index)
+
+    def _supervise_unseen(self, e, lo: float, mean: float, std: float) -> None:
+        """A turn the ranger cannot see (a shallow elbow gives no echo, DESIGN section 6).
+
+        Its position is known only by odometry since the last fitting seen (map length errors of a
+        few per cent: decimetres), too coarsely to start VVA on the estimate. The robot feels the
+        pipe turning instead: its attitude relative to the pipe (the stabilizer's measured phi, psi)
+        leaves the steady band as the axis curves away. Phase 2 begins on that cue once the belief
+        says the elbow may be near; the cue also fixes the position (the robot is at the elbow's
+        entry). Without the cue the estimate decides once it is well past the window.
+        """
+        reach = TURN_CUE_SEARCH_M + 3.0 * std
+        if mean + reach < lo:
+            return
+        x = self.stepper.x
+        settled = (self.tick - self._last_switch_tick) * self.dt_s >= TURN_CUE_QUIET_S
+        felt = settled and math.hypot(x[X.PHI], x[X.PSI]) > TURN_CUE_RAD
+        if felt:
+            s_fix = e.s_m + float(math.hypot(x[X.PHI], x[X.PSI])) * e.radius_m
+            if self.use_filter:
+                self.pf.init_known(s_fix, TURN_CUE_FIX_STD_M)
+                self._est = self.pf.estimate()
             else:
-                cmd = self._track_cmd
-                self._straight_until = e.s_m + e.length_m
-            self.target = _Target(PHASE_CONFIG, cmd, self.k)
-            self._event("phase", f"phase 2 at CT{e.index} ({e.type.value}, {e.action.value})", e.index)
+                self.dead_reckoning_s = s_fix
+                self._est = (s_fix, 0.0)
+            self._begin_phase2(e, lo, self._est[0], True, " on the felt turn")
+        elif mean - reach > lo:
+            self._begin_phase2(e, lo, mean, True, " on the estimate (no turn felt)")
 
     def _check_outcomes(self) -> None:
         x = self.stepper.x

@@ -51,6 +51,12 @@ class FilterConfig(Config):
         le=1,
         description="Resample and inject as soon as 1 - w_fast/w_slow reaches this, whatever the ESS.",
     )
+    recovery_max_spread_m: float = Field(
+        0.10,
+        gt=0,
+        description="The evidence averages of recovery are updated only while the belief's spread "
+        "(std) is below this [m]: a wide belief after coasting is not a lost robot.",
+    )
     max_inject_frac: float = Field(
         0.25, ge=0, le=1, description="At most this fraction of the particles is injected at once."
     )

@@ -167,3 +167,33 @@ def test_lab_mission_over_seeds():
         s = sim.result().summary
         ok += s["success"] and abs(s["final_distance_to_end_m"] - 14 * IN) <= IN
     assert ok == 20
+
+
+UNSEEN_ELBOW = """
+schema_version: 1
+name: unseen
+route:
+  - {type: straight, length_m: 20.0, diameter_m: 0.30}
+  - {type: bend, angle_deg: 45, radius_d: 1.5, direction: right}
+  - {type: straight, length_m: 6.0}
+  - {type: end}
+sensors: {medium: water}
+controller: {speed_m_per_s: 0.3}
+scenario: {map_length_error_frac: 0.05}
+"""
+
+
+def test_an_elbow_the_ranger_cannot_see_is_felt():
+    """A 45 deg long-radius elbow gives no echo: phase 2 starts on the felt turn, near its entry."""
+    plan = plan_loaded(load_mission_text(UNSEEN_ELBOW))
+    for seed in (1, 2):
+        sim = Simulation(plan, seed=seed)
+        assert sim._visible == [False]
+        sim.run()
+        res = sim.result()
+        s = res.summary
+        assert s["success"], s
+        assert s["wrong_turns"] == 0
+        assert any("on the felt turn" in e.message for e in res.events)
+        # after the fix the estimate is within a few centimetres of the truth
+        assert abs(s["switch_errors_m"][0]) < 0.05
