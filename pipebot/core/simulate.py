@@ -55,7 +55,7 @@ COLUMNS = (
 _C = {name: i for i, name in enumerate(COLUMNS)}
 
 WRONG_TURN_TOLERANCE_M = 0.25  # a turn begun farther than this from the fitting is a wrong turn
-LOST_ERROR_M = 3.0  # estimate this far from the truth ...
+LOST_ERROR_M = 3.0  # estimate this far from the truth (and 4 sigma) ...
 LOST_TIME_S = 30.0  # ... for this long: the robot is lost
 STOP_APPROACH_M = 1.0
 SWITCH_MAX_STD_M = 1.5  # the supervisor acts only on a belief at least this concentrated
@@ -387,19 +387,19 @@ class Simulation:
                 self._straight_until = None
                 self._on_event(Event.DONE)
             return
+        e = self.ct[self.k]
+        turning = e.action.value.startswith("turn")
+        if turning and not self._visible[self.k]:
+            self._supervise_unseen(e, self._windows[self.k][0], mean, std)
+            return
         if std > SWITCH_MAX_STD_M:
             return  # a diffuse belief (e.g. just after a recovery injection) decides nothing
-        e = self.ct[self.k]
         if e.type is ConfigType.END:
             if mean >= self.stop_s_map - STOP_APPROACH_M:
                 self.target = _Target(PHASE_STOP, Stop(self.stop_s_map, mean, self.cruise).as_array(), self.k)
                 self._event("phase", f"stop: {self.mission.controller.standoff_m:.3f} m before the end", e.index)
             return
         lo, hi = self._windows[self.k]
-        turning = e.action.value.startswith("turn")
-        if turning and not self._visible[self.k]:
-            self._supervise_unseen(e, lo, mean, std)
-            return
         if mean + 6.0 * std + 0.05 < lo:
             return  # the window is out of the belief's reach: nothing to decide yet
         if mean > hi or self._prob_in_window(lo, hi) >= self._switch_p:
@@ -458,7 +458,7 @@ class Simulation:
             self._fail("battery_empty", "the battery is empty")
             return
         err = abs(self._est[0] - float(np.interp(x[X.S], self.world.truth_breaks_m, self.world.map_breaks_m)))
-        if err > LOST_ERROR_M:
+        if err > max(LOST_ERROR_M, 4.0 * self._est[1]):  # the truth is outside the robot's belief
             if self._lost_since_tick is None:
                 self._lost_since_tick = self.tick
             elif (self.tick - self._lost_since_tick) * self.dt_s >= LOST_TIME_S:
