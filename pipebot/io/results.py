@@ -51,7 +51,7 @@ def prepare_run_dir(path: Path, force: bool) -> Path:
 
 
 _RUN_FILES = {"summary.json", "timeseries.parquet", "events.json", "mission.yaml", "particles.npz",
-              "recording.rrd", "runs"}
+              "recording.rrd", "runs", "aggregate.json"}
 
 
 def check_finite_summary(summary: Mapping) -> None:
