@@ -245,6 +245,7 @@ def _run_with_progress(sim, console) -> None:
 
 
 def _print_summary(summary: dict, run_dir) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
     out = stdout_console()
@@ -270,7 +271,7 @@ def _print_summary(summary: dict, run_dir) -> None:
         ("seed", summary["seed"]),
     ]
     for k, v in rows:
-        t.add_row(k, _fmt(v))
+        t.add_row(escape(k), escape(_fmt(v)))
     out.print(t)
     if run_dir is not None:
         out.print(f"results in {run_dir}/")
