@@ -295,6 +295,9 @@ def _run_in_worker(seed: int) -> RunOutput:
     return _WORKER_CONTEXT.run(seed)
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
 class ProcessExecutor(CampaignExecutor):
     """``jobs`` local worker processes (:class:`concurrent.futures.ProcessPoolExecutor`).
 
@@ -328,9 +331,18 @@ class ProcessExecutor(CampaignExecutor):
         # (once unblocked) and never a worker before its initializer ignores it.
         masked = hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if masked else None
+        # One compute thread per worker: J workers with a multi-threaded BLAS or numba each
+        # would oversubscribe the cores (the spawned children read these at import).
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
         try:
             ready = [self._pool.submit(_worker_pid) for _ in range(self.workers)]
         finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
             if masked:
                 signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
         for f in ready:
