@@ -37,6 +37,7 @@ from pipebot import __version__
 from pipebot.core import metrics
 from pipebot.core.control import Phase1, Phase2, Stop
 from pipebot.core.drive import Event, MotionStepper, initial_motion_state, make_motion_model
+from pipebot.core.drive import settling_time_s as drive_settling_time_s
 from pipebot.core.dynamics import X
 from pipebot.core.pf import ParticleFilter, approach_window
 from pipebot.core.route import ConfigType
@@ -569,7 +570,8 @@ class Simulation:
         # turns the robot relative to the pipe on purpose)
         first_change = np.flatnonzero(cols["phase"] != PHASE_TRACK)
         upto = int(first_change[0]) if first_change.size else t.size
-        settle = metrics.settling_time_s(t[:upto], phi[:upto], psi[:upto]) if upto > 1 else None
+        settle = drive_settling_time_s(t[:upto], phi[:upto], psi[:upto]) if upto > 1 else math.nan
+        settle = None if math.isnan(settle) else settle
         # speed tracking: phase 1 rows after settling, at least 2 s after the last phase change
         phase = cols["phase"]
         change = np.r_[True, phase[1:] != phase[:-1]]
