@@ -164,6 +164,9 @@ class Simulation:
         self.truth_table, self.n_cast = self._truth_table(m.sensors)
         self.period_ticks = max(rate_period_ticks(r.rate_hz, self.dt_s) for r in self.rangers)
         self.stepper = MotionStepper(self.model, state, max_ticks=self.period_ticks, record_every=0)
+        # compile (or load from numba's cache) the kernel now, so that run()'s wall time and the
+        # real-time factor measure the simulation, not the compiler; zero ticks change nothing
+        self.stepper.step(Phase1(ctl.speed_m_per_s).as_array(), 0, self.rng_plant, True)
         self.encoder = EncoderModel(m.sensors.encoders.counts_per_rev, m.robot.wheel_radius_m)
         self.use_filter = use_filter
         self.pf = ParticleFilter(map_route, self.map_table, m.filter, n_particles, rng=rng_filter,
