@@ -148,7 +148,7 @@ def tune_lqr_cmd(
         result = tu.tune_lqr(m.robot, m.controller, points, target, medium=m.sensors.medium, progress=bar)
     finally:
         bar.close()
-    from pipebot.io.gains import gains_section, write_gains
+    from pipebot.io.gains import gains_section
 
     section = gains_section(lqr=result.weights, pid=m.controller.pid)
     summary = lqr_summary(m, result, section)
@@ -157,20 +157,14 @@ def tune_lqr_cmd(
     else:
         _print_lqr(m, result)
     err = stderr_console()
-    if out is not None:
-        if result.feasible:
-            c = result.candidate
-            lines = [f"LQR: settles in {c.settling_time_s:.3f} s (target {settling_time_s:g} s) from "
-                     f"phi = {phi:g} deg, psi = {psi:g} deg in the nonlinear loop; damping ratio "
-                     f"{c.damping_ratio:.3f}; peak wheel force {c.peak_wheel_force_n:.2f} N",
-                     "The PID gains are those the LQR was checked with."]
-            write_gains(out, section, header=_header("lqr", m.name, lines), force=force)
-            if not json_out:
-                err.print(f"wrote {out}", markup=False)
-        else:
-            err.print(f"not writing {out}: the target is not met", style="yellow", markup=False)
-    if not result.feasible:
-        raise typer.Exit(EXIT_FAILED)
+    lines = []
+    if result.feasible:
+        c = result.candidate
+        lines = [f"LQR: settles in {c.settling_time_s:.3f} s (target {settling_time_s:g} s) from "
+                 f"phi = {phi:g} deg, psi = {psi:g} deg in the nonlinear loop; damping ratio "
+                 f"{c.damping_ratio:.3f}; peak wheel force {c.peak_wheel_force_n:.2f} N",
+                 "The PID gains are those the LQR was checked with."]
+    _finish(out, result.feasible, section, _header("lqr", m.name, lines), force, json_out, err)
 
 
 def lqr_summary(mission, result, section: dict) -> dict:
@@ -324,7 +318,7 @@ def tune_pid_cmd(
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
     result = tu.tune_pid(m.robot, m.controller, target)
-    from pipebot.io.gains import gains_section, write_gains
+    from pipebot.io.gains import gains_section
 
     section = gains_section(pid=result.pid)
     if json_out:
@@ -332,19 +326,28 @@ def tune_pid_cmd(
     else:
         _print_pid(m, result)
     err = stderr_console()
+    lines = []
+    if result.feasible:
+        p = result.performance
+        lines = [f"PID: bandwidth {p.bandwidth_hz:.3g} Hz, rise time {p.rise_time_s * 1000:.1f} ms, "
+                 f"overshoot {p.overshoot_pct:.2f} %, gain margin {p.margins.gain_margin_db:.2f} dB, "
+                 f"phase margin {p.margins.phase_margin_deg:.2f} deg (sampled loop at "
+                 f"{m.controller.pid_rate_hz:g} Hz)"]
+    _finish(out, result.feasible, section, _header("pid", m.name, lines), force, json_out, err)
+
+
+def _finish(out, feasible: bool, section: dict, header: list[str], force: bool, json_out: bool, err) -> None:
+    """Write the gains file when the target is met (never otherwise); exit 1 when it is not."""
+    from pipebot.io.gains import write_gains
+
     if out is not None:
-        if result.feasible:
-            p = result.performance
-            lines = [f"PID: bandwidth {p.bandwidth_hz:.3g} Hz, rise time {p.rise_time_s * 1000:.1f} ms, "
-                     f"overshoot {p.overshoot_pct:.2f} %, gain margin {p.margins.gain_margin_db:.2f} dB, "
-                     f"phase margin {p.margins.phase_margin_deg:.2f} deg (sampled loop at "
-                     f"{m.controller.pid_rate_hz:g} Hz)"]
-            write_gains(out, section, header=_header("pid", m.name, lines), force=force)
+        if feasible:
+            write_gains(out, section, header=header, force=force)
             if not json_out:
                 err.print(f"wrote {out}", markup=False)
         else:
             err.print(f"not writing {out}: the target is not met", style="yellow", markup=False)
-    if not result.feasible:
+    if not feasible:
         raise typer.Exit(EXIT_FAILED)
 
 
