@@ -86,6 +86,12 @@ def _sigma(cfg, d):
 
 def run_pipebot(n, plan, table, ranger, odo, z):
     cfg = plan.mission.filter
+    warm = ParticleFilter(plan.route, table, cfg, 16, rng=np.random.default_rng(0),
+                          range_noise_std_m=ranger.noise_std_m, min_range_m=ranger.min_range_m,
+                          start_s_m=START_S_M)
+    for k in range(3):  # load the compiled kernels (numba's cache) before timing
+        warm.predict(odo[k])
+        warm.update(z[k : k + 1])
     pf = ParticleFilter(plan.route, table, cfg, n, rng=np.random.default_rng(7),
                         range_noise_std_m=ranger.noise_std_m, min_range_m=ranger.min_range_m,
                         start_s_m=START_S_M)

@@ -123,15 +123,16 @@ def _kernel_fingerprint() -> int:
 
 
 def _make_loop(fingerprint: int):
-    def run_ticks(pp, tab, cp, x, cs, cmd, n_ticks, noise, rec, rec_every, stop_on_event, work, ctl_work):
+    def run_ticks(pp, tab, cp, x, cs, cmd, n_ticks, noise, noise_start, rec, rec_every, stop_on_event, work):
         if fingerprint < 0:  # never; keeps the fingerprint in the compiled function's cache key
             return 0, 0, 0
         dt = cp[0]
         front = cp[34]
         length = cp[35]
-        pwork = work
-        geo = ctl_work[0]
-        volts = ctl_work[1]
+        pwork = work  # rows [0, WORK_SHAPE[0]): plant_step's scratch; the last two: the controller's
+        nw = work.shape[0]
+        geo = work[nw - 2]
+        volts = work[nw - 1]
         cs[17] = (x[9] + x[10] + x[11]) / 3.0
         # a chunk that starts a new phase-2 command restarts the error check (controller_tick)
         done0 = 0.0 if (cmd[0] == 2.0 and cs[22] != 2.0) else cs[15]
@@ -142,7 +143,7 @@ def _make_loop(fingerprint: int):
             seg = find_segment(tab, x[0], x[16])
             x[16] = seg
             local_geometry(tab, seg, x[0], geo)
-            controller_tick(cp, x, cmd, cs, noise[k, 0], noise[k, 1], geo, volts)
+            controller_tick(cp, x, cmd, cs, noise[noise_start + k, 0], noise[noise_start + k, 1], geo, volts)
             plant_step(pp, tab, x, volts, dt, pwork)
             cs[18] += 1.0
             n = k + 1
@@ -358,7 +359,7 @@ def advance(model: MotionModel, state: MotionState, command, n_ticks: int, *,
     if work is None:
         work = np.zeros((WORK_SHAPE[0] + 2, WORK_SHAPE[1]))
     n, event, n_rec = _loop()(model.plant, model.tables.table, model.ctrl, x, cs, cmd, int(n_ticks),
-                              noise, rec, int(record_every), bool(stop_on_event), work, work[-2:])
+                              noise, 0, rec, int(record_every), bool(stop_on_event), work)
     return Chunk(MotionState(x, cs), int(n), Event(int(event)), rec[:n_rec], model.dt_s)
 
 
@@ -369,34 +370,63 @@ class MotionStepper:
     ``(ticks, event, n_records)`` with the records in ``self.records[:n_records]`` (columns
     :class:`Rec`, overwritten by the next step). It gives the same numbers as :func:`advance` with
     the same rng. ``max_ticks`` bounds one step.
+
+    ``noise_block`` > 1 draws the gyro noise of that many full steps at once and hands it out step
+    by step: every step still takes ``2 n_ticks`` consecutive normals of the rng's stream, so the
+    numbers are the same, but the rng is drawn ahead of the steps run (it must then be the same
+    generator at every step, used for nothing else meanwhile; another one starts a new block).
     """
 
     def __init__(self, model: MotionModel, state: MotionState, *, max_ticks: int = 64,
-                 record_every: int = 1):
-        if max_ticks < 1 or record_every < 0:
-            raise ValueError(f"need max_ticks >= 1 and record_every >= 0, got {max_ticks}, {record_every}")
+                 record_every: int = 1, noise_block: int = 1):
+        if max_ticks < 1 or record_every < 0 or noise_block < 1:
+            raise ValueError(f"need max_ticks >= 1, record_every >= 0 and noise_block >= 1, got "
+                             f"{max_ticks}, {record_every}, {noise_block}")
         self.model = model
         self.x = state.plant.copy()
         self.cs = state.ctrl.copy()
         self.records = np.empty((max_ticks, N_REC))
         self.max_ticks = max_ticks
         self.record_every = record_every
-        self._noise = np.zeros((max_ticks, 2))
+        self._noise = np.zeros((max_ticks * noise_block, 2))
+        self._block = noise_block
+        self._noise_at = self._noise.shape[0]  # first unused row of a drawn block (none drawn yet)
+        self._noise_rng: np.random.Generator | None = None
         self._work = np.zeros((WORK_SHAPE[0] + 2, WORK_SHAPE[1]))
-        self._ctl_work = self._work[-2:]
         self._noisy = model.gyro_noise_std_rad_per_s > 0
         self._fn = _loop()
+        self._plant, self._table, self._ctrl = model.plant, model.tables.table, model.ctrl
 
     def step(self, command: np.ndarray, n_ticks: int, rng: np.random.Generator,
              stop_on_event: bool = True) -> tuple[int, int, int]:
         """Run up to ``n_ticks`` ticks under ``command`` (a ``Phase1(...).as_array()`` etc.)."""
         if not 0 <= n_ticks <= self.max_ticks:
             raise ValueError(f"n_ticks must lie in [0, {self.max_ticks}], got {n_ticks}")
+        noise = self._noise
+        start = 0
         if self._noisy and n_ticks:
-            rng.standard_normal(out=self._noise[:n_ticks])
-        m = self.model
-        return self._fn(m.plant, m.tables.table, m.ctrl, self.x, self.cs, command, n_ticks, self._noise,
-                        self.records, self.record_every, stop_on_event, self._work, self._ctl_work)
+            if self._block == 1:
+                # the same draws as into noise[:n_ticks]; the whole buffer saves making a view
+                rng.standard_normal(out=noise if n_ticks == self.max_ticks else noise[:n_ticks])
+            else:
+                start = self._block_rows(n_ticks, rng)
+        return self._fn(self._plant, self._table, self._ctrl, self.x, self.cs, command, n_ticks, noise,
+                        start, self.records, self.record_every, stop_on_event, self._work)
+
+    def _block_rows(self, n_ticks: int, rng: np.random.Generator) -> int:
+        """First row of the next ``n_ticks`` rows of drawn noise (drawing a new block if needed)."""
+        noise = self._noise
+        at = self._noise_at
+        if rng is not self._noise_rng:  # another generator: what was drawn from the last is not its
+            self._noise_rng = rng
+            at = noise.shape[0]
+        if at + n_ticks > noise.shape[0]:
+            left = noise.shape[0] - at  # drawn, not used yet: they come first
+            noise[:left] = noise[at:]
+            rng.standard_normal(out=noise[left:])
+            at = 0
+        self._noise_at = at + n_ticks
+        return at
 
     @property
     def state(self) -> MotionState:

@@ -57,6 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipebot.core import pf_kernels as _k
 from pipebot.core.route import ConfigType, Route
 from pipebot.core.ultrasonic import RangeTable
 
@@ -208,7 +209,9 @@ def approach_window(route: Route, index: int, config, *, standoff_m: float = 0.0
     return lo, lo + config.approach_window_m
 
 
-_EXP_FLOOR = -700.0  # exp() of anything lower is denormal or 0, and numpy's exp is slow there
+_LOG_CONTRADICTION = math.log(0.01)  # a reading scoring < 1 % of what a well-placed particle scores
+_EXP_FLOOR = -700.0
+_NOISE_BLOCK = 1 << 17  # normals drawn per call of the noise kernel (1 MiB)  # exp() of anything lower is denormal or 0, and numpy's exp is slow there
 
 
 @dataclass(frozen=True)
@@ -295,6 +298,7 @@ class ParticleFilter:
         self._rows = [np.ascontiguousarray(table.range_m[i], dtype=float) for i in range(k)]
         self._rows_scaled = [np.ascontiguousarray(self._terms[i].scale * np.maximum(row, rmin[i]))
                              for i, row in enumerate(self._rows)]
+        self._slopes = [_k.cell_slopes(self._grid, row) for row in self._rows_scaled]
         # Where a row is constant, every particle in that stretch expects the same reading and
         # shares one likelihood: an update there changes no weight and is skipped. For each row,
         # the cumulative count of non-constant grid cells lets a single lookup tell.
@@ -311,14 +315,19 @@ class ParticleFilter:
         self.logw = np.empty(n)
         self._wu = np.empty(n)  # exp(logw - shift): weights up to the factor 1 / _tot
         self._tot = float(n)
+        self._lower = np.empty(n)  # start of the particle's stretch: q = max(x, lower)
+        self._q = np.empty(n)  # table coordinate (pf_kernels)
+        # standard normals for the next predicts, drawn in blocks (pf_kernels.fill_normals)
+        self._noise = np.empty(max(1, _NOISE_BLOCK // n) * n)
+        self._noise_at = self._noise.size
         self._t1 = np.empty(n)
         self._t2 = np.empty(n)
         self._mask = np.empty(n, dtype=bool)
-        self._mask2 = np.empty(n, dtype=bool)
         self._s = np.empty(n)
         self._s_valid = False
-        self._margin = -1.0  # lower bound of min(exit - x); <= 0 forces an exact check
         self._x_range = None  # bounds of x (None: unknown)
+        self._q_range = None  # bounds of q (None: q itself is stale)
+        self._starts = np.concatenate([[0.0], self.layout.exits_m[:-1]])  # exit of the previous fitting
         # |s - x| = |1 - kappa| (A - x) with kappa within 4 scale_std of 1 and A - x at most a
         # stretch's length over kappa.
         stretch = float(np.diff(np.concatenate([[0.0], self.layout.anchors_m])).max())
@@ -336,6 +345,10 @@ class ParticleFilter:
         self.last_inject_frac = 0.0
         self.n_resamples = 0
         self.n_injections = 0
+        self.n_relocalizations = 0
+        self._contradicting: list[tuple[float, np.ndarray]] = []  # (odometry, readings)
+        self._odometry_m = 0.0  # odometry since the start, for the readings' relative positions
+        self._pending_local = False
         self.n_updates = 0
         self.log_evidence = 0.0
         if config.init == "global":
@@ -362,16 +375,19 @@ class ParticleFilter:
         x = np.where(inside, s, a - (a - s) / kappa)
         return x, kappa, j, a, lay.exits_m[j]
 
-    def _from_sensed(self, x: np.ndarray):
-        """(x, kappa, j, anchor, exit) of particles given in sensed coordinates, fresh scales."""
+    def _from_table(self, q: np.ndarray):
+        """(x, kappa, j, anchor, exit) of particles at table coordinates ``q`` (where a reading
+        fits the map's table), fresh scales."""
         lay = self.layout
-        j, _ = lay.locate(np.clip(x, 0.0, lay.length_m))
-        kappa = self._draw_scale(x.size)
-        return x, kappa, j, lay.anchors_m[j], lay.exits_m[j]
+        j, _ = lay.locate(np.clip(q, 0.0, lay.length_m))
+        kappa = self._draw_scale(q.size)
+        return q, kappa, j, lay.anchors_m[j], lay.exits_m[j]
 
     def _set(self, sl, x, kappa, j, a, e):
         self.x[sl], self.kappa[sl], self._j[sl], self._anchor[sl], self._exit[sl] = x, kappa, j, a, e
         self._c[sl] = 1.0 - kappa
+        self._lower[sl] = self._starts[j]
+        self._q_range = None
 
     def _reset_weights(self):
         self.logw.fill(-math.log(self.n))
@@ -379,14 +395,16 @@ class ParticleFilter:
         self._tot = float(self.n)
         self.ess = float(self.n)
         self._s_valid = False
-        self._margin = -1.0
         self._x_range = None
+        self._q_range = None
 
     def _sort(self):
         """Order particles by ``x`` (``np.interp`` is fastest on nearly sorted queries)."""
         order = np.argsort(self.x, kind="stable")
-        for arr in (self.x, self.kappa, self._c, self._j, self._anchor, self._exit, self.logw, self._wu):
+        for arr in (self.x, self.kappa, self._c, self._j, self._anchor, self._exit, self._lower,
+                    self.logw, self._wu):
             arr[:] = arr[order]
+        self._q_range = None
 
     def init_known(self, s_m: float, std_m: float) -> None:
         """Belief ``N(s_m, std_m^2)`` around a known start (map arc length)."""
@@ -396,6 +414,7 @@ class ParticleFilter:
         self._set(slice(None), *self._from_map(s))
         self._sort()
         self._reset_weights()
+        self._contradicting = []
 
     def init_global(self) -> None:
         """Belief uniform over the whole route (paper Algorithm 1: "uniformly randomize")."""
@@ -403,6 +422,7 @@ class ParticleFilter:
         self._set(slice(None), *self._from_map(s))
         self._sort()
         self._reset_weights()
+        self._contradicting = []
 
     # ------------------------------------------------------------------ Algorithm 1
 
@@ -417,23 +437,31 @@ class ParticleFilter:
         d = float(delta_odometry_m)
         if not math.isfinite(d):
             raise ValueError(f"delta_odometry_m must be finite, got {delta_odometry_m}")
+        self._odometry_m += d
         cfg = self.config
         sigma = math.sqrt((cfg.odometry_noise_frac * d) ** 2 + cfg.odometry_noise_floor_m**2)
-        self.x += self._rng.normal(d, sigma, self.n)
+        if self._noise_at >= self._noise.size:
+            _k.fill_normals(self._rng, self._noise)
+            self._noise_at = 0
+        noise = self._noise[self._noise_at:self._noise_at + self.n]
+        self._noise_at += self.n
+        x_lo, x_hi, q_lo, q_hi, margin = _k.predict_pass(self.x, self._q, self._lower, self._exit,
+                                                         d, sigma, noise)
         self._s_valid = False
-        if self._x_range is not None:
-            self._x_range = (self._x_range[0] + d - 8.0 * sigma, self._x_range[1] + d + 8.0 * sigma)
-        # A particle can only have passed its fitting's exit if the closest one could: skip the
-        # check while the bound (8 sigma of noise) says none could have.
-        self._margin -= d + 8.0 * sigma
-        if self._margin <= 0.0:
-            t = self._t1
-            np.subtract(self._exit, self.x, out=t)
-            if float(t.min()) <= 0.0:
-                np.less_equal(t, 0.0, out=self._mask)
-                self._cross()
-                np.subtract(self._exit, self.x, out=t)
-            self._margin = float(t.min())
+        if margin <= 0.0:  # some particles passed their fitting's exit
+            np.less_equal(self._exit, self.x, out=self._mask)
+            self._cross()
+            self._x_range = None
+        else:
+            self._x_range = (x_lo, x_hi)
+            self._q_range = (q_lo, q_hi)
+
+    def _table_coordinates(self) -> tuple[float, float]:
+        """Bounds of the table coordinates ``q`` (recomputed if stale)."""
+        if self._q_range is None:
+            _k.table_coordinates(self.x, self._q, self._lower)
+            self._q_range = (float(self._q.min()), float(self._q.max()))
+        return self._q_range
 
     def _cross(self):
         """Particles past their fitting's exit enter the next stretch with a fresh scale."""
@@ -469,6 +497,7 @@ class ParticleFilter:
         log_c0 = log_ref = bound = 0.0
         active = []
         used = False
+        echo = False
         i_lo = i_hi = -1
         for k, z in enumerate(z_all.tolist()):
             if z != z:  # NaN: no reading from this ranger
@@ -476,13 +505,15 @@ class ParticleFilter:
             tm = self._terms[k]
             z = min(max(z, tm.min_range_m), tm.max_range_m)
             no_echo = z >= tm.max_range_m - 1e-9
+            echo |= not no_echo
             log_ref += tm.log_ref_none if no_echo else tm.log_ref_echo
             if not used:
                 used = True
-                x_lo, x_hi = float(x.min()), float(x.max())
-                self._x_range = (x_lo, x_hi)
-                i_lo = max(bisect_right(self._grid_list, x_lo) - 1, 0)
-                i_hi = min(bisect_left(self._grid_list, x_hi), grid.size - 1)
+                if self._x_range is None:
+                    self._x_range = (float(x.min()), float(x.max()))
+                q_lo, q_hi = self._table_coordinates()
+                i_lo = max(bisect_right(self._grid_list, q_lo) - 1, 0)
+                i_hi = min(bisect_left(self._grid_list, q_hi), grid.size - 1)
             var = self._varying[k]
             if var[i_hi] == var[i_lo]:
                 # Every particle expects the same reading: one likelihood for all, no weight moves.
@@ -501,7 +532,7 @@ class ParticleFilter:
         self.n_updates += 1
         if not active:
             self.log_evidence = log_c0
-            self._resample_if_needed(self.log_evidence - log_ref)
+            self._after_weighting(log_c0 - log_ref, echo)
             return self.ess
         for k, z, no_echo in active:
             self._add_log_likelihood(k, z, no_echo)
@@ -509,40 +540,95 @@ class ParticleFilter:
         # ``bound``): no pass for the max, no overflow, and the top particle stays above
         # exp(-log N - bound), so the sum cannot underflow.
         wu = self._wu
-        np.subtract(logw, bound, out=wu)
-        np.maximum(wu, _EXP_FLOOR, out=wu)
+        _k.shifted_logw(logw, bound, _EXP_FLOOR, wu)
         np.exp(wu, out=wu)
-        tot = float(wu.sum())
+        tot, sq = _k.sum_and_squares(wu)
         self._tot = tot
         shift = bound + math.log(tot)
         logw -= shift  # normalised: logsumexp(logw) = 0
         self.log_evidence = log_c0 + shift
-        ess = tot * tot / float(np.dot(wu, wu))
+        ess = tot * tot / sq
         self.ess = ess
         self._s_valid = False
-        self._resample_if_needed(self.log_evidence - log_ref)
+        self._after_weighting(self.log_evidence - log_ref, echo)
         return ess
 
     def _add_log_likelihood(self, k: int, z: float, no_echo: bool) -> None:
         """``logw += log(p(z | x) / c0)`` for every particle, fused in place."""
         tm = self._terms[k]
-        t2, mask = self._t2, self._mask
-        r = _interp(self.x, self._grid, self._rows_scaled[k])  # a * expected reading
-        zs = tm.scale * z
+        t, t2 = self._t1, self._t2
         b = tm.b_none if no_echo else tm.b_echo
-        if not no_echo:
-            np.greater(r, zs, out=mask)  # short: a nearer echo than expected
-            np.divide(tm.short_echo, r, out=t2)
-            t2 *= mask
-        r -= zs
-        np.square(r, out=r)
-        np.minimum(r, b - _EXP_FLOOR, out=r)
-        np.subtract(b, r, out=r)
-        np.exp(r, out=r)
-        if not no_echo:
-            r += t2
-        np.log1p(r, out=r)  # log(p / c0) >= 0
-        self.logw += r
+        short = not no_echo  # a nearer echo than expected is possible
+        # t = (a (r - z))^2 and t2 = a r where a r > a z (else inf), r read from the table at q
+        _k.hit_exponents(self._q, self._grid, self._rows_scaled[k], self._slopes[k], tm.scale * z,
+                         b - _EXP_FLOOR, t, short, t2)
+        np.subtract(b, t, out=t)
+        np.exp(t, out=t)
+        if short:
+            np.divide(tm.short_echo, t2, out=t2)
+            t += t2
+        np.log1p(t, out=t)  # log(p / c0) >= 0
+        self.logw += t
+
+    def _after_weighting(self, log_relative_evidence: float, echo: bool) -> None:
+        cfg = self.config
+        if cfg.relocalize and not cfg.recovery:  # with recovery on, its injection handles this
+            if echo and log_relative_evidence < _LOG_CONTRADICTION:
+                self._contradicting.append((self._odometry_m, self._last_z.copy()))
+                if len(self._contradicting) >= cfg.relocalize_after and self._pending is None:
+                    self._pending = self._draw_local()
+                    self._contradicting = []
+                    if self._pending is not None:
+                        self._pending_local = True
+                        self.n_relocalizations += 1
+                        return  # injected at the next predict, then weighted with the rest
+            else:
+                self._contradicting = []
+        self._resample_if_needed(log_relative_evidence)
+
+    def _draw_local(self):
+        """Particles for relocalization: drawn where the contradicting readings, taken together
+        with the odometry between them, fit the map's table, within the belief's span widened by
+        ``relocalize_radius_m + 4 scale_std L`` (``L``: the longest stretch the belief is on), with
+        fresh scales. None if no place there explains every one of those readings (an unmapped
+        fitting, spurious echoes) or the belief may be inside a fitting."""
+        if self._in_fitting():
+            return None
+        cfg = self.config
+        lay = self.layout
+        x_lo, x_hi = float(self.x.min()), float(self.x.max())
+        j = np.unique(self._j)
+        starts = np.where(j > 0, lay.exits_m[np.maximum(j - 1, 0)], 0.0)
+        stretch = float(np.max(lay.anchors_m[j] - starts))
+        reach = cfg.relocalize_radius_m + 4.0 * cfg.scale_std * stretch
+        g = self._grid
+        i0 = max(bisect_right(self._grid_list, x_lo - reach) - 1, 0)
+        i1 = min(bisect_left(self._grid_list, x_hi + reach) + 1, g.size)
+        if i1 - i0 < 2:
+            return None
+        gw = g[i0:i1]
+        logp = np.zeros(gw.size)
+        worst = np.zeros(gw.size)  # the worst relative score of any one reading, per candidate
+        for odo, zs in self._contradicting:
+            back = self._odometry_m - odo  # travelled since that reading
+            for k, z in enumerate(zs.tolist()):
+                if z == z:
+                    lik = self.likelihoods[k]
+                    z = min(max(z, lik.min_range_m), lik.max_range_m)
+                    lp = lik.log_likelihood(_interp(gw - back, g, self._rows[k]), z)
+                    lp -= lik.reference_log_likelihood(z, 0.0)
+                    logp += lp
+                    np.minimum(worst, lp, out=worst)
+        ok = worst >= _LOG_CONTRADICTION
+        cell = np.exp(0.5 * (logp[:-1] + logp[1:]) - float(logp.max())) * np.diff(gw)
+        cell *= ok[:-1] & ok[1:]
+        total = float(cell.sum())
+        if not total > 0:
+            return None  # nowhere near the belief does the map explain those readings
+        n_new = int(round(cfg.relocalize_frac * self.n))
+        rng = self._rng
+        pick = rng.choice(cell.size, size=n_new, p=cell / total)
+        return self._from_table(gw[pick] + (gw[pick + 1] - gw[pick]) * rng.random(n_new))
 
     def _resample_if_needed(self, log_relative_evidence: float):
         cfg = self.config
@@ -605,7 +691,7 @@ class ParticleFilter:
             total = float(cell.sum())
             if total > 0 and np.isfinite(total):
                 pick = rng.choice(width.size, size=n_read, p=cell / total)
-                part = self._from_sensed(g[pick] + width[pick] * rng.random(n_read))
+                part = self._from_table(g[pick] + width[pick] * rng.random(n_read))
                 # A reading fixes x, not the stretch's scale: take the scales the current particles
                 # have learned (resampled by weight) rather than the prior.
                 keep = rng.choice(self.n, size=n_read, p=self._wu / self._tot)
@@ -622,7 +708,10 @@ class ParticleFilter:
     def _inject(self):
         pending, self._pending = self._pending, None
         self._resample(pending[0].size, pending)
-        self.n_injections += 1
+        if self._pending_local:
+            self._pending_local = False
+        else:
+            self.n_injections += 1
 
     def _resample(self, n_inject: int, injected=None):
         """Systematic resampling of ``n - n_inject`` particles (O(N)), then the injected ones."""
@@ -635,7 +724,7 @@ class ParticleFilter:
         np.clip(cum, 0, keep, out=cum)
         counts = np.diff(cum, prepend=0.0).astype(np.intp)
         idx = np.repeat(self._arange, counts)
-        for arr in (self.x, self.kappa, self._c, self._j, self._anchor, self._exit):
+        for arr in (self.x, self.kappa, self._c, self._j, self._anchor, self._exit, self._lower):
             arr[:keep] = arr[idx]
         if n_inject:
             self._set(slice(keep, None), *injected)
@@ -654,24 +743,19 @@ class ParticleFilter:
     def map_s(self) -> np.ndarray:
         """Map arc length of every particle [m] (a view of an internal buffer)."""
         if not self._s_valid:
-            s, t = self._s, self._t2
-            np.subtract(self._anchor, self.x, out=t)
-            np.maximum(t, 0.0, out=t)
-            t *= self._c
-            np.add(self.x, t, out=s)
-            self._s_valid = True
+            self._moments()
         return self._s
+
+    def _moments(self) -> tuple[float, float, float, float]:
+        m = _k.map_moments(self.x, self._anchor, self._c, self._wu, self._s)
+        self._s_valid = True
+        return m
 
     def estimate(self) -> tuple[float, float]:
         """Weighted mean and standard deviation of the map arc length [m]."""
-        s = self.map_s()
-        inv = 1.0 / self._tot
-        mean = float(np.dot(self._wu, s)) * inv
-        t = self._t1
-        np.subtract(s, mean, out=t)
-        np.square(t, out=t)
-        var = float(np.dot(self._wu, t)) * inv
-        return mean, math.sqrt(max(var, 0.0))
+        sw, s1, s2, ref = self._moments()
+        m1 = s1 / sw
+        return ref + m1, math.sqrt(max(s2 / sw - m1 * m1, 0.0))
 
     def prob_in_window(self, lo_m: float, hi_m: float) -> float:
         """Posterior probability that the robot's map arc length is in ``[lo_m, hi_m]``."""
@@ -681,9 +765,4 @@ class ParticleFilter:
             if hi_m < x_lo - self._s_slack or lo_m > x_hi + self._s_slack:
                 return 0.0
         s = self.map_s()
-        m, m2, t = self._mask, self._mask2, self._t1
-        np.greater_equal(s, lo_m, out=m)
-        np.less_equal(s, hi_m, out=m2)
-        m &= m2
-        np.multiply(self._wu, m, out=t)
-        return min(1.0, float(t.sum()) / self._tot)
+        return min(1.0, _k.window_mass(s, self._wu, lo_m, hi_m) / self._tot)

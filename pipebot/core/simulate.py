@@ -26,6 +26,7 @@ change the process noise.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import math
 import time
@@ -53,7 +54,6 @@ COLUMNS = (
     "wheel_speed_2_rad_per_s", "wheel_speed_3_rad_per_s", "range_m", "range_expected_m", "phase",
     "ct_index", "energy_wh",
 )
-_C = {name: i for i, name in enumerate(COLUMNS)}
 
 WRONG_TURN_TOLERANCE_M = 0.25  # a turn begun farther than this from the fitting is a wrong turn
 LOST_ERROR_M = 3.0  # estimate this far from the truth (and 4 sigma) ...
@@ -72,31 +72,105 @@ SNAPSHOT_PERIOD_S = 1.0
 SNAPSHOT_PARTICLES = 200
 RECORD_EVERY_READINGS = 4  # one time-series row every 4th ranger reading (~4 Hz)
 
+# plant-state indices as plain ints for the per-reading code (an IntEnum look-up costs more)
+_S, _V, _ENERGY = int(X.S), int(X.V), int(X.ENERGY_J)
+_ANGLE1, _ANGLE2, _ANGLE3 = int(X.ANGLE1), int(X.ANGLE2), int(X.ANGLE3)
+
 
 def _measure(params, distance_m: float, rng: np.random.Generator) -> float:
     """One ranger reading for a geometric echo distance (scalar form of RangerModel.measure).
 
     Draws in the same order as :meth:`pipebot.core.sensors.RangerModel.measure` (normal, uniform,
-    spurious uniform, dropout uniform), so both give the same reading from the same generator.
+    spurious uniform, dropout uniform), so both give the same reading from the same generator. The
+    three uniforms come from one ``rng.random(3)`` call: ``rng.uniform(a, b)`` is
+    ``a + (b - a) * rng.random()``, so the numbers are the same, for a third of the calls.
     """
     per_m, zmin, zmax, noise, res, p_spur, p_drop = params
     clean = distance_m * per_m
     if not clean < zmax:  # also NaN/inf: no echo
         clean = zmax
-    clean = max(clean, zmin)
-    no_echo = clean >= zmax
+    if clean < zmin:
+        clean = zmin
     z = clean + noise * rng.standard_normal()
-    u = rng.random()
-    spurious = rng.uniform(zmin, zmax)
+    u, spurious01, dropout01 = rng.random(3).tolist()
     if u < p_spur:
-        z = spurious
-    dropout = rng.random() < p_drop
+        z = zmin + (zmax - zmin) * spurious01
     if res > 0:
         z = round(z / res) * res
     z = min(max(z, zmin), zmax)
-    if (no_echo and u >= p_spur) or dropout:
+    if (clean >= zmax and u >= p_spur) or dropout01 < p_drop:
         z = zmax
     return z
+
+
+class _ScalarInterp:
+    """``numpy.interp`` at one point at a time on Python floats, equal to it bit for bit.
+
+    Several ordinates ``fp`` (rows) may share the abscissae ``xp`` (one row per ranger). The robot
+    moves a few centimetres between readings, so the interval found last is tried first (then a
+    bisection). NumPy's rules are kept: ``fp[0]`` left of ``xp[0]``, ``fp[-1]`` at or right of
+    ``xp[-1]``, ``fp[j]`` exactly at ``xp[j]``, the slope from the other end if one end gives NaN.
+
+    Parameters
+    ----------
+    xp : array_like
+        Increasing abscissae, shape (n,), n >= 1 (repeated values allowed, as for numpy.interp).
+    fp : array_like
+        Ordinates, shape (n,) or (m, n).
+    """
+
+    __slots__ = ("_fp", "_j", "_last", "_xp")
+
+    def __init__(self, xp, fp):
+        xp = np.asarray(xp, dtype=float)
+        fp = np.asarray(fp, dtype=float)
+        fp2 = fp.reshape(1, -1) if fp.ndim == 1 else fp
+        if xp.ndim != 1 or xp.size < 1 or fp2.ndim != 2 or fp2.shape[1] != xp.size:
+            raise ValueError(f"need xp of shape (n,), n >= 1, and fp of shape (n,) or (m, n), "
+                             f"got {xp.shape} and {fp.shape}")
+        self._xp = xp.tolist()
+        self._fp = [row.tolist() for row in fp2]
+        self._last = xp.size - 1
+        self._j = -1
+
+    def locate(self, x: float) -> int:
+        """Interval index ``j``: ``xp[j] <= x < xp[j + 1]``; -1 left of ``xp[0]``, n - 1 from ``xp[-1]``."""
+        xp = self._xp
+        j = self._j
+        if 0 <= j < self._last and xp[j] <= x < xp[j + 1]:
+            return j
+        j = bisect.bisect_right(xp, x) - 1
+        self._j = j
+        return j
+
+    def value(self, j: int, x: float, row: int = 0) -> float:
+        """The interpolant of row ``row`` at ``x`` in interval ``j`` (from :meth:`locate`)."""
+        fp = self._fp[row]
+        if j < 0:
+            return fp[0]
+        if j >= self._last:
+            return fp[self._last]
+        xp = self._xp
+        x0 = xp[j]
+        y0 = fp[j]
+        if x0 == x:
+            return y0
+        y1 = fp[j + 1]
+        x1 = xp[j + 1]
+        slope = (y1 - y0) / (x1 - x0)
+        out = slope * (x - x0) + y0
+        if out != out:  # NaN one way: try from the other end
+            out = slope * (x - x1) + y1
+            if out != out and y0 == y1:
+                out = y0
+        return out
+
+    def __call__(self, x: float, row: int = 0) -> float:
+        """``numpy.interp(x, xp, fp[row])`` for a scalar ``x``."""
+        x = float(x)
+        if x != x:
+            return x
+        return self.value(self.locate(x), x, row)
 
 
 @dataclass(frozen=True)
@@ -163,7 +237,9 @@ class Simulation:
         self._per_metre = np.array([r.reading_per_metre for r in self.rangers])
         self.truth_table, self.n_cast = self._truth_table(m.sensors)
         self.period_ticks = max(rate_period_ticks(r.rate_hz, self.dt_s) for r in self.rangers)
-        self.stepper = MotionStepper(self.model, state, max_ticks=self.period_ticks, record_every=0)
+        # the gyro noise of 64 readings is drawn at once (the same numbers, fewer rng calls)
+        self.stepper = MotionStepper(self.model, state, max_ticks=self.period_ticks, record_every=0,
+                                     noise_block=64)
         # compile (or load from numba's cache) the kernel now, so that run()'s wall time and the
         # real-time factor measure the simulation, not the compiler; zero ticks change nothing
         self.stepper.step(Phase1(ctl.speed_m_per_s).as_array(), 0, self.rng_plant, True)
@@ -182,6 +258,9 @@ class Simulation:
         self._z = np.zeros(len(self.rangers))
         self._ranger_params = [(r.reading_per_metre, r.min_range_m, r.max_range_m, r.noise_std_m,
                                 r.resolution_m, r.spurious_prob, r.dropout_prob) for r in self.rangers]
+        # scalar look-ups of the loop on Python floats (numpy.interp's numbers, without its overhead)
+        self._truth_ranges = _ScalarInterp(self.truth_table.s_m, self.truth_table.range_m[:len(self.rangers)])
+        self._truth_to_map = _ScalarInterp(self.world.truth_breaks_m, self.world.map_breaks_m)
         self._n_readings = 0
         self.filter_inputs: list[tuple[float, np.ndarray]] | None = [] if record_filter_inputs else None
         self._slip_rate = m.scenario.slip_burst_rate_per_m
@@ -199,6 +278,7 @@ class Simulation:
         self._straight_until: float | None = None
         self._last_switch_tick = 0
         self._visible = [self._config_visible(i) for i in range(len(self.ct) - 1)]
+        self._turning = [e.action.value.startswith("turn") for e in self.ct]
         self.switch_errors: list[float | None] = [None] * (len(self.ct) - 1)
         self.passed = 0
         self.wrong_turns = 0
@@ -218,8 +298,10 @@ class Simulation:
         self.time_limit_s = float(limit)
         self.battery_wh = m.scenario.battery_capacity_wh or m.robot.battery_capacity_wh
         self._battery_j = self.battery_wh * 3600.0
-        n_rows = int(self.time_limit_s / (RECORD_EVERY_READINGS * self.period_ticks * self.dt_s)) + 8
-        self._rows = np.zeros((n_rows, len(COLUMNS)))
+        # recorded rows: the plant state (as a list) and what the loop knew; the columns derived
+        # from them (map arc length, position, heading error) are computed at once in result()
+        self._rows_x: list[list[float]] = []
+        self._rows_loop: list[tuple] = []
         self._n = 0
         self._snap_every = max(1, round(SNAPSHOT_PERIOD_S / (RECORD_EVERY_READINGS * self.period_ticks * self.dt_s)))
         self._snap_t: list[float] = []
@@ -282,29 +364,33 @@ class Simulation:
         """Advance by ``sim_seconds`` of simulated time (None: to the end of the mission)."""
         t_end = math.inf if sim_seconds is None else self.t_s + sim_seconds
         t0 = time.perf_counter()
+        dt = self.dt_s
         try:
-            while not self.done and self.t_s < t_end:
+            while not self.done and self.tick * dt < t_end:
                 self._reading_step()
         finally:
             self.wall_time_s += time.perf_counter() - t0
 
     # ------------------------------------------------------------------ one reading period
 
-    def _read_counts(self) -> list[int]:
-        x = self.stepper.x
+    def _read_counts(self, xl: list[float] | None = None) -> list[int]:
+        """Cumulative encoder counts of the three wheels (``xl``: the plant state as a list)."""
+        if xl is None:
+            xl = self.stepper.x.tolist()
         k = self._counts_per_rad
-        return [math.floor(x[X.ANGLE1] * k), math.floor(x[X.ANGLE2] * k), math.floor(x[X.ANGLE3] * k)]
+        return [math.floor(xl[_ANGLE1] * k), math.floor(xl[_ANGLE2] * k), math.floor(xl[_ANGLE3] * k)]
 
     def _reading_step(self) -> None:
         left = self.period_ticks
-        st = self.stepper
+        step = self.stepper.step
+        rng = self.rng_plant
         while left > 0 and not self.done:
-            ticks, event, _ = st.step(self.target.command, left, self.rng_plant, True)
+            ticks, event, _ = step(self.target.command, left, rng, True)
             self.tick += ticks
             left -= ticks
-            if event != Event.NONE:
+            if event:  # not Event.NONE
                 self._on_event(Event(event))
-            if ticks == 0 and event == Event.NONE:  # pragma: no cover - the kernel always advances
+            elif ticks == 0:  # pragma: no cover - the kernel always advances
                 break
         if self.done:
             self._record(self._expected_now())
@@ -331,9 +417,11 @@ class Simulation:
 
     def _sense_and_decide(self) -> None:
         x = self.stepper.x
+        xl = x.tolist()  # the state as Python floats for the rest of the reading
         # Encoders -> odometry: the mean of the three wheels' counts (slip shows as odometry error;
         # a slip burst makes the wheels spin, so the counts exceed the motion).
-        counts = self._read_counts()
+        k = self._counts_per_rad
+        counts = [math.floor(xl[_ANGLE1] * k), math.floor(xl[_ANGLE2] * k), math.floor(xl[_ANGLE3] * k)]
         c0 = self._counts
         delta = ((counts[0] - c0[0]) + (counts[1] - c0[1]) + (counts[2] - c0[2])) * self._metres_per_count / 3.0
         self._counts = counts
@@ -348,16 +436,19 @@ class Simulation:
         kid = self._kidnap_cfg
         if kid is not None and not self._kidnapped and self.tick * self.dt_s >= kid.at_time_s:
             self._kidnap(kid.to_s_m)
+            xl = x.tolist()
         # Rangers read the truth geometry.
-        s_true = float(x[X.S])
-        tab = self.truth_table
+        s_true = xl[_S]
+        look = self._truth_ranges
+        j = look.locate(s_true)
         z = self._z
+        rng = self.rng_ranger
         expected0 = 0.0
         for i, r in enumerate(self._ranger_params):
-            e = float(np.interp(s_true, tab.s_m, tab.range_m[i]))
+            e = look.value(j, s_true, i)
             if i == 0:
                 expected0 = e
-            z[i] = _measure(r, e, self.rng_ranger)
+            z[i] = _measure(r, e, rng)
         self._last_range = z[0]
         # Filter (or dead reckoning).
         self.dead_reckoning_s += delta
@@ -372,8 +463,8 @@ class Simulation:
         self._supervise()
         self._n_readings += 1
         if self._n_readings % RECORD_EVERY_READINGS == 0:
-            self._record(expected0)
-        self._check_outcomes()
+            self._record(expected0, xl)
+        self._check_outcomes(xl)
 
     def _prob_in_window(self, lo: float, hi: float) -> float:
         if self.use_filter:
@@ -392,7 +483,7 @@ class Simulation:
                 self._on_event(Event.DONE)
             return
         e = self.ct[self.k]
-        turning = e.action.value.startswith("turn")
+        turning = self._turning[self.k]
         if turning and not self._visible[self.k]:
             self._supervise_unseen(e, self._windows[self.k][0], mean, std)
             return
@@ -453,16 +544,19 @@ class Simulation:
         elif mean - reach > lo:
             self._begin_phase2(e, lo, mean, True, " on the estimate (no turn felt)")
 
-    def _check_outcomes(self) -> None:
-        x = self.stepper.x
+    def _check_outcomes(self, xl: list[float] | None = None) -> None:
+        """Time limit, battery, lost, goal reached; ``xl``: the plant state as a list, if at hand."""
+        if xl is None:
+            xl = self.stepper.x.tolist()
         if self.tick * self.dt_s >= self.time_limit_s:
             self._fail("time_limit", f"time limit of {self.time_limit_s:.0f} s reached")
             return
-        if x[X.ENERGY_J] >= self._battery_j:
+        if xl[_ENERGY] >= self._battery_j:
             self._fail("battery_empty", "the battery is empty")
             return
-        err = abs(self._est[0] - float(np.interp(x[X.S], self.world.truth_breaks_m, self.world.map_breaks_m)))
-        if err > max(LOST_ERROR_M, 4.0 * self._est[1]):  # the truth is outside the robot's belief
+        mean, std = self._est
+        err = abs(mean - self._truth_to_map(xl[_S]))
+        if err > max(LOST_ERROR_M, 4.0 * std):  # the truth is outside the robot's belief
             if self._lost_since_tick is None:
                 self._lost_since_tick = self.tick
             elif (self.tick - self._lost_since_tick) * self.dt_s >= LOST_TIME_S:
@@ -472,14 +566,14 @@ class Simulation:
         else:
             self._lost_since_tick = None
         if self.target.phase == PHASE_STOP:
-            if abs(x[X.V]) < SETTLED_SPEED_M_PER_S:
+            if abs(xl[_V]) < SETTLED_SPEED_M_PER_S:
                 if self._stopped_since_tick is None:
                     self._stopped_since_tick = self.tick
                 elif (self.tick - self._stopped_since_tick) * self.dt_s >= SETTLED_TIME_S:
                     self.reached_goal = True
                     self._event("goal", f"stopped {self.final_distance_to_end_m():.3f} m before the end",
                                 self.ct[-1].index)
-                    self._record(self._expected_now())
+                    self._record(self._expected_now(), xl)
                     self.done = True
             else:
                 self._stopped_since_tick = None
@@ -510,47 +604,70 @@ class Simulation:
 
     # ------------------------------------------------------------------ recording
 
-    def _record(self, expected_range: float) -> None:
-        x = self.stepper.x
-        if self._n >= self._rows.shape[0]:
-            self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
-        if not np.all(np.isfinite(x[:X.ENERGY_J + 1])):
+    def _record(self, expected_range: float, xl: list[float] | None = None) -> None:
+        """Keep one time-series row: the plant state and what the loop knows now.
+
+        Only raw values are stored here; :meth:`_columns` derives the rest for all rows at once.
+        ``xl``: the plant state as a list (``stepper.x.tolist()``), if at hand.
+        """
+        if xl is None:
+            xl = self.stepper.x.tolist()
+        if not math.isfinite(sum(xl[:_ENERGY + 1])) and not all(map(math.isfinite, xl[:_ENERGY + 1])):
             return  # a non-finite state is a failure (reported), never a recorded row
-        s = float(x[X.S])
+        target = self.target
         mean, std = self._est
-        row = self._rows[self._n]
-        row[_C["t_s"]] = self.tick * self.dt_s
-        row[_C["s_true_m"]] = s
-        row[_C["s_true_map_m"]] = float(self.world.truth_to_map_s(s))
-        row[_C["s_est_m"]] = mean
-        row[_C["s_std_m"]] = std
-        row[_C["x_m"]:_C["z_m"] + 1] = self.truth_route.position(s)
-        row[_C["v_m_per_s"]] = x[X.V]
-        row[_C["v_target_m_per_s"]] = self.target.command[1] if self.target.phase != PHASE_STOP else 0.0
-        row[_C["phi_rad"]] = x[X.PHI]
-        row[_C["psi_rad"]] = x[X.PSI]
-        row[_C["heading_error_rad"]] = math.hypot(x[X.PHI], x[X.PSI])
-        row[_C["wheel_speed_1_rad_per_s"]:_C["wheel_speed_3_rad_per_s"] + 1] = x[X.W1:X.W3 + 1]
-        row[_C["range_m"]] = self._last_range
-        row[_C["range_expected_m"]] = expected_range
-        row[_C["phase"]] = self.target.phase
-        row[_C["ct_index"]] = self.k
-        row[_C["energy_wh"]] = x[X.ENERGY_J] / 3600.0
+        t = self.tick * self.dt_s
+        self._rows_x.append(xl)
+        self._rows_loop.append((t, mean, std,
+                                float(target.command[1]) if target.phase != PHASE_STOP else 0.0,
+                                self._last_range, expected_range, target.phase, self.k))
         if self._n % self._snap_every == 0 and self.use_filter:
             ms = np.sort(self.pf.map_s())
             step = max(1, ms.size // SNAPSHOT_PARTICLES)
-            self._snap_t.append(row[0])
+            self._snap_t.append(t)
             self._snap_s.append(ms[::step][:SNAPSHOT_PARTICLES].copy())
         self._n += 1
+
+    def _columns(self) -> dict[str, np.ndarray]:
+        """The recorded rows as the :data:`COLUMNS` arrays (the derived ones computed vectorised)."""
+        n = self._n
+        xs = np.array(self._rows_x[:n], dtype=float).reshape(n, -1)
+        loop = np.array(self._rows_loop[:n], dtype=float).reshape(n, 8)
+        s = xs[:, X.S].copy()
+        pos = self.truth_route.position(s).reshape(n, 3)
+        phi, psi = xs[:, X.PHI].copy(), xs[:, X.PSI].copy()
+        cols = {
+            "t_s": loop[:, 0].copy(),
+            "s_true_m": s,
+            "s_true_map_m": np.asarray(self.world.truth_to_map_s(s), dtype=float).reshape(n),
+            "s_est_m": loop[:, 1].copy(),
+            "s_std_m": loop[:, 2].copy(),
+            "x_m": pos[:, 0].copy(),
+            "y_m": pos[:, 1].copy(),
+            "z_m": pos[:, 2].copy(),
+            "v_m_per_s": xs[:, X.V].copy(),
+            "v_target_m_per_s": loop[:, 3].copy(),
+            "phi_rad": phi,
+            "psi_rad": psi,
+            # math.hypot, as the loop's phase logic uses, not np.hypot (they may differ in the last bit)
+            "heading_error_rad": np.array([math.hypot(a, b) for a, b in zip(phi.tolist(), psi.tolist(), strict=True)],
+                                          dtype=float),
+            "wheel_speed_1_rad_per_s": xs[:, X.W1].copy(),
+            "wheel_speed_2_rad_per_s": xs[:, X.W2].copy(),
+            "wheel_speed_3_rad_per_s": xs[:, X.W3].copy(),
+            "range_m": loop[:, 4].copy(),
+            "range_expected_m": loop[:, 5].copy(),
+            "phase": loop[:, 6].astype(np.int64),
+            "ct_index": loop[:, 7].astype(np.int64),
+            "energy_wh": xs[:, X.ENERGY_J] / 3600.0,
+        }
+        return {name: cols[name] for name in COLUMNS}
 
     # ------------------------------------------------------------------ result
 
     def result(self, *, wall_time_s: float | None = None, interrupted: bool = False) -> SimulationResult:
         """The run's time series, events and summary (also for an unfinished run)."""
-        rows = self._rows[:self._n]
-        cols = {name: rows[:, i].copy() for i, name in enumerate(COLUMNS)}
-        for name in ("phase", "ct_index"):
-            cols[name] = cols[name].astype(np.int64)
+        cols = self._columns()
         failure = self.failure
         if interrupted and failure is None and not self.reached_goal:
             failure = "interrupted"

@@ -67,6 +67,26 @@ class FilterConfig(Config):
         description="Share of the injected particles drawn where the last reading fits the map "
         "(sensor resetting); the rest are uniform over the route (AMCL). 0: pure AMCL.",
     )
+    relocalize: bool = Field(
+        True,
+        description="Local sensor resetting: when relocalize_after echoes in a row are explained by "
+        "no particle (relative evidence < 1 %), re-draw relocalize_frac of the particles where the "
+        "last readings fit the map near the belief. Fixes a belief left behind or ahead of the truth "
+        "by a long coast without jumping to a look-alike fitting far away. Acts only while "
+        "`recovery` is off (recovery's injection covers the case, globally, when it is on).",
+    )
+    relocalize_after: int = Field(
+        3, ge=1, le=100, description="Consecutive contradicting echoes that trigger relocalization."
+    )
+    relocalize_frac: float = Field(
+        0.5, gt=0, le=1, description="Fraction of the particles re-drawn by a relocalization."
+    )
+    relocalize_radius_m: float = Field(
+        1.0,
+        ge=0,
+        description="Relocalization searches the belief's span widened by this plus 4 scale_std "
+        "times the current stretch's length (the coast's scale uncertainty) [m].",
+    )
     switch_lead_m: float = Field(
         0.0,
         ge=0,

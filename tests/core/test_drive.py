@@ -241,6 +241,34 @@ def test_stepper_gives_the_same_numbers_as_advance():
         stepper.step(cmd, 14, rng)
 
 
+def test_stepper_noise_block_gives_the_same_numbers():
+    """Drawing the gyro noise of many steps at once hands out the same normals, step by step."""
+    from pipebot.core.drive import MotionStepper
+
+    plan, mission = _bend_route("{type: bend, angle_deg: 45, radius_d: 1.0, direction: left}")
+    model = make_motion_model(mission.robot, mission.controller, plan.route, gyro=mission.sensors.gyro)
+    assert model.gyro_noise_std_rad_per_s > 0
+    s0 = initial_motion_state(model, phi_rad=0.1)
+    cmd = Phase1(0.2).as_array()
+    lengths = [13, 5, 13, 0, 1, 13, 7, 13, 13, 2] * 4  # partial steps and block refills (block = 3 x 13)
+    ref = MotionStepper(model, s0, max_ticks=13)
+    blk = MotionStepper(model, s0, max_ticks=13, noise_block=3)
+    rng_ref, rng_blk = np.random.default_rng(11), np.random.default_rng(11)
+    for n in lengths:
+        assert ref.step(cmd, n, rng_ref) == blk.step(cmd, n, rng_blk)
+        np.testing.assert_array_equal(blk.records, ref.records)
+    np.testing.assert_array_equal(blk.x, ref.x)
+    np.testing.assert_array_equal(blk.cs, ref.cs)
+    # another generator starts afresh: it is not given the first one's drawn-ahead numbers
+    rng_new_ref, rng_new_blk = np.random.default_rng(12), np.random.default_rng(12)
+    for n in (13, 4):
+        ref.step(cmd, n, rng_new_ref)
+        blk.step(cmd, n, rng_new_blk)
+    np.testing.assert_array_equal(blk.x, ref.x)
+    with pytest.raises(ValueError, match="noise_block"):
+        MotionStepper(model, s0, noise_block=0)
+
+
 def test_consecutive_turns_each_restart_the_error_check():
     """Two elbows in a row: the second phase 2 measures its own rotation (regression)."""
     from pipebot.io.mission_file import load_mission_text, plan_loaded

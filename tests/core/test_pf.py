@@ -9,6 +9,7 @@ by piece onto the map's arc length.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -77,7 +78,7 @@ class Scene:
 
 def drive(scene, world, truth_table, *, seed, n=1000, init="known_start", kidnap=None,
           odo_bias=0.003, odo_noise=0.02, track_windows=True, supervise=False, record=True,
-          **cfg_over):
+          start_offset_m=0.0, **cfg_over):
     """Run the filter along the truth route; return per-step truth, estimates and window probabilities."""
     rng = np.random.default_rng(seed)
     r_sense, r_odo, r_pf = rng.spawn(3)
@@ -96,7 +97,8 @@ def drive(scene, world, truth_table, *, seed, n=1000, init="known_start", kidnap
     odo = ds * (1.0 + odo_bias + odo_noise * r_odo.standard_normal(steps))
     cfg = scene.mission.filter.model_copy(update=dict(init=init, **cfg_over))
     pf = ParticleFilter(scene.plan.route, scene.table, cfg, n, rng=r_pf,
-                        range_noise_std_m=ranger.noise_std_m, min_range_m=ranger.min_range_m)
+                        range_noise_std_m=ranger.noise_std_m, min_range_m=ranger.min_range_m,
+                        start_s_m=start_offset_m)
     wins = scene.windows()
     est = np.full((steps, 2), np.nan)
     prob = np.zeros((steps, len(wins)))
@@ -303,6 +305,77 @@ def test_recovers_from_a_kidnap_by_the_next_configuration(scene, k0, to_m):
     at = k0 + int(np.flatnonzero(out["s_true"][k0:] >= nxt.s_m)[0])
     assert err[at] < TOL_M
     assert out["pf"].n_injections >= 1
+
+
+def test_relocalization_reanchors_a_belief_left_ahead_by_a_coast():
+    """A belief concentrated 0.8 m ahead of the truth (what a long coast with a depleted tail
+    leaves, see docs/localization.md) is re-drawn where the first echoes of the elbow fit, near
+    the belief; without relocalization (and recovery off) it stays wrong up to the elbow."""
+    scene = Scene(_plan(a=12.0))
+    world, tt = scene.world(0, frac=0.0)
+    entry = scene.plan.route.ct[0].s_m
+    errs = {}
+    for on in (True, False):
+        out = drive(scene, world, tt, seed=5, start_offset_m=0.8, track_windows=False,
+                    recovery=False, relocalize=on, init_std_m=0.01, scale_std=0.0)
+        k = int(np.flatnonzero(out["s_true"] >= entry - 0.2)[0])
+        errs[on] = abs(out["est"][k] - out["s_map"][k])
+        if on:
+            assert out["pf"].n_relocalizations >= 1
+        else:
+            assert out["pf"].n_relocalizations == 0
+    assert errs[True] < TOL_M
+    assert errs[False] > 0.5
+
+
+def test_relocalization_ignores_spurious_echoes_and_acts_only_without_recovery():
+    """Spurious echoes (5 %) on a 12 m featureless approach never trigger it; with recovery on it
+    never acts (recovery's injection covers the case)."""
+    scene = Scene(_plan(a=12.0))
+    world, tt = scene.world(0, frac=0.0)
+    ranger = scene.ranger
+    noisy = dataclasses.replace(ranger, spurious_prob=0.05)
+    s = np.arange(1, 1000) * SPEED / RATE_HZ  # the first 6 m: nothing in reach
+    assert np.all(tt.expected(s) >= tt.max_range_m[0] - 1e-9)
+    z = noisy.measure(tt.expected(s) / ranger.reading_per_metre, rng=np.random.default_rng(3))
+    assert np.sum(z < ranger.max_range_m - 1e-9) > 30
+    for recovery in (False, True):
+        cfg = scene.mission.filter.model_copy(update=dict(recovery=recovery))
+        pf = ParticleFilter(scene.plan.route, scene.table, cfg, 500, rng=np.random.default_rng(1),
+                            range_noise_std_m=ranger.noise_std_m, min_range_m=ranger.min_range_m)
+        for zk in z:
+            pf.predict(SPEED / RATE_HZ)
+            pf.update([zk])
+        assert pf.n_relocalizations == 0
+        assert abs(pf.estimate()[0] - s[-1]) < TOL_M
+
+
+def test_particles_before_their_stretch_read_the_table_at_its_start(scene):
+    """A particle whose stretch is longer than the map says (scale < 1) starts with its sensed
+    position x before the stretch's start E; it must read the table at E, not at x (which lies in
+    the previous fitting, whose echoes it cannot see)."""
+    cfg = scene.mission.filter.model_copy(update=dict(recovery=False, relocalize=False))
+    pf = ParticleFilter(scene.plan.route, scene.table, cfg, 200, rng=np.random.default_rng(0),
+                        range_noise_std_m=scene.ranger.noise_std_m,
+                        min_range_m=scene.ranger.min_range_m)
+    e0 = scene.plan.route.ct[0]
+    exit0 = e0.s_m + e0.length_m
+    # every particle just entered stretch 1 with a different scale, x = A - (A - E) / kappa + 1 mm
+    a1 = pf.layout.anchors_m[1]
+    kappa = np.linspace(0.9, 1.1, pf.n)
+    x = a1 - (a1 - exit0) / kappa + 0.001
+    pf._set(slice(None), x, kappa, np.ones(pf.n, dtype=np.intp), np.full(pf.n, a1),
+            np.full(pf.n, pf.layout.exits_m[1]))
+    pf._reset_weights()
+    assert np.any(x < exit0) and np.any(x > exit0)
+    inside = (x > e0.s_m) & (x < exit0)
+    assert np.any(inside)  # some sensed positions fall inside the elbow's own table entries
+    z = float(scene.table.expected(exit0 + 0.001))
+    pf.update([z])
+    w = pf.weights
+    # those below E read at E: the same likelihood as a particle placed at E
+    below = x < exit0
+    assert np.ptp(w[below]) < 1e-12 * w.max()
 
 
 # ----------------------------------------------------------------------------- Monte Carlo

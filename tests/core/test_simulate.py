@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipebot.core.sensors import RangerModel
-from pipebot.core.simulate import COLUMNS, Simulation, _measure
+from pipebot.core.simulate import COLUMNS, Simulation, _measure, _ScalarInterp
 from pipebot.io.mission_file import load_mission, load_mission_text, plan_loaded
 
 from ..conftest import MISSIONS
@@ -197,3 +197,43 @@ def test_an_elbow_the_ranger_cannot_see_is_felt():
         assert any("on the felt turn" in e.message for e in res.events)
         # after the fix the estimate is within a few centimetres of the truth
         assert abs(s["switch_errors_m"][0]) < 0.05
+
+
+def test_scalar_interp_is_numpy_interp_bit_for_bit():
+    rng = np.random.default_rng(0)
+    xp = np.cumsum(rng.uniform(0.001, 0.05, 400))
+    xp[50:53] = xp[50]  # repeated abscissae, as numpy.interp allows
+    fp = np.vstack([rng.normal(1.0, 0.5, xp.size), rng.uniform(0.0, 4.0, xp.size)])
+    fp[1, 100:104] = np.inf  # no echo: inf plateaus
+    look = _ScalarInterp(xp, fp)
+    pts = np.concatenate([rng.uniform(xp[0] - 0.5, xp[-1] + 0.5, 3000), xp, [xp[0], xp[-1], xp[50]]])
+    walk = np.cumsum(rng.uniform(0.0, 0.02, 2000))  # small steps, as the robot moves: the cached interval
+    for x in np.concatenate([pts, walk]):
+        for row in (0, 1):
+            want = np.interp(x, xp, fp[row])
+            got = look(float(x), row)
+            assert got == want or (math.isnan(got) and math.isnan(want)), (x, row, got, want)
+    assert math.isnan(look(math.nan))
+    one = _ScalarInterp([2.0], [5.0])
+    assert [one(v) for v in (1.0, 2.0, 3.0)] == [5.0, 5.0, 5.0]
+    with pytest.raises(ValueError, match="xp"):
+        _ScalarInterp([0.0, 1.0], [1.0, 2.0, 3.0])
+
+
+def test_derived_columns_equal_the_direct_computation():
+    """Position, map arc length and heading error, computed for all rows at once in result(),
+    equal the per-row scalar look-ups."""
+    text = (MISSIONS / "bend-90.yaml").read_text()
+    assert "scenario:" not in text
+    plan = plan_loaded(load_mission_text(text + "\nscenario: {map_length_error_frac: 0.03}\n"))
+    sim = Simulation(plan, seed=2)
+    assert sim.truth_route.length_m != plan.route.length_m  # the map is off: the two arc lengths differ
+    sim.run(20.0)
+    c = sim.result().columns
+    assert c["t_s"].size > 50
+    for i in range(0, c["t_s"].size, 7):
+        s = float(c["s_true_m"][i])
+        np.testing.assert_array_equal([c["x_m"][i], c["y_m"][i], c["z_m"][i]], sim.truth_route.position(s))
+        assert c["s_true_map_m"][i] == float(sim.world.truth_to_map_s(s))
+        assert c["heading_error_rad"][i] == math.hypot(c["phi_rad"][i], c["psi_rad"][i])
+    assert c["phase"].dtype == np.int64 and c["ct_index"].dtype == np.int64

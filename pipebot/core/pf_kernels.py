@@ -1,0 +1,194 @@
+"""Compiled inner loops of the particle filter (:mod:`pipebot.core.pf`).
+
+Each kernel is one pass over the particles doing what numpy would do in several (draw, add, bound,
+search, interpolate): the filter's step is then a few of these passes plus numpy's SIMD ``exp`` and
+``log1p``, which numba (without Intel's SVML) computes 5-10x slower than numpy does. Compiled by
+numba and cached on disk (plain Python without numba: correct, slow; see
+:mod:`pipebot.core.dynamics`).
+
+The expected reading of a particle is the map's table read at its *table coordinate*
+``q = max(x, E)`` (pf.py's docstring): the sensed position, held at the exit ``E`` of the fitting
+behind while ``x`` is below it (a particle whose stretch is longer than the map says starts with
+``x`` before ``E``, where the table describes the previous fitting, not this stretch).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipebot.core.dynamics import njit
+
+
+@njit
+def fill_normals(rng, out):
+    """``out[:] = N(0, 1)`` draws from ``rng`` (numba's ziggurat: ~2x faster than numpy's here).
+
+    Passing a Generator into a compiled function costs ~10 us, so the filter draws many steps'
+    noise in one call and hands each step its slice.
+    """
+    for i in range(out.size):
+        out[i] = rng.standard_normal()
+
+
+@njit
+def predict_pass(x, q, lower, exit_m, d, sigma, noise):
+    """``x += d + sigma noise`` per particle, then its table coordinate ``q = max(x, lower)``.
+
+    ``noise``: one standard normal per particle. Returns
+    ``(x_min, x_max, q_min, q_max, min(exit - x))``.
+    """
+    n = x.size
+    x_lo = math.inf
+    x_hi = -math.inf
+    q_lo = math.inf
+    q_hi = -math.inf
+    margin = math.inf
+    for i in range(n):
+        xi = x[i] + d + sigma * noise[i]
+        x[i] = xi
+        qi = xi if xi > lower[i] else lower[i]
+        q[i] = qi
+        if xi < x_lo:
+            x_lo = xi
+        if xi > x_hi:
+            x_hi = xi
+        if qi < q_lo:
+            q_lo = qi
+        if qi > q_hi:
+            q_hi = qi
+        m = exit_m[i] - xi
+        if m < margin:
+            margin = m
+    return x_lo, x_hi, q_lo, q_hi, margin
+
+
+@njit
+def table_coordinates(x, q, lower):
+    """``q = max(x, lower)`` of every particle (after an initialisation, crossing or resampling)."""
+    for i in range(x.size):
+        xi = x[i]
+        q[i] = xi if xi > lower[i] else lower[i]
+
+
+@njit
+def cell_slopes(grid, row):
+    """``(row[j + 1] - row[j]) / (grid[j + 1] - grid[j])`` per cell (0 for an empty cell)."""
+    out = np.zeros(row.size)
+    for j in range(row.size - 1):
+        h = grid[j + 1] - grid[j]
+        if h > 0.0:
+            out[j] = (row[j + 1] - row[j]) / h
+    return out
+
+
+@njit
+def _cell(grid, qi):
+    """``j`` with ``grid[j] <= qi < grid[j + 1]`` by bisection (``grid[0] < qi < grid[-1]``)."""
+    lo = 0
+    hi = grid.size - 1
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if grid[mid] <= qi:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@njit
+def hit_exponents(q, grid, row, slope, zs, cap, t, short, t2):
+    """``t = min((row(q) - zs)^2, cap)``; if ``short``, ``t2 = row(q)`` where ``row(q) > zs``
+    (a nearer echo than expected is possible), else ``inf`` (numpy then divides, vectorised).
+
+    ``row`` is the scaled table (``a r``) on ``grid``, linear in between (``slope``: from
+    :func:`cell_slopes`) and constant beyond the ends (``np.interp``'s convention). The search walks
+    from the previous particle's cell: particles are kept nearly sorted, so it moves by at most a
+    cell; a particle farther away is found by bisection.
+    """
+    n = q.size
+    g = grid.size
+    g0 = grid[0]
+    g1 = grid[g - 1]
+    j = 0
+    for i in range(n):
+        qi = q[i]
+        if qi <= g0:
+            r = row[0]
+        elif qi >= g1:
+            r = row[g - 1]
+        else:
+            # grid[j] <= qi < grid[j + 1]: one step from the last cell, else bisect
+            if grid[j] > qi:
+                j -= 1
+                if grid[j] > qi:
+                    j = _cell(grid, qi)
+            elif grid[j + 1] <= qi:
+                j += 1
+                if grid[j + 1] <= qi:
+                    j = _cell(grid, qi)
+            r = row[j] + (qi - grid[j]) * slope[j]
+        e = r - zs
+        e *= e
+        t[i] = e if e < cap else cap
+        if short:
+            t2[i] = r if r > zs else math.inf
+
+
+@njit
+def shifted_logw(logw, bound, floor, out):
+    """``out = max(logw - bound, floor)`` (the exponent of the unnormalised weights)."""
+    for i in range(logw.size):
+        v = logw[i] - bound
+        out[i] = v if v > floor else floor
+
+
+@njit
+def sum_and_squares(w):
+    """``(sum w, sum w^2)``."""
+    s = 0.0
+    s2 = 0.0
+    for i in range(w.size):
+        v = w[i]
+        s += v
+        s2 += v * v
+    return s, s2
+
+
+@njit
+def map_moments(x, anchor, c, w, s):
+    """Map arc lengths ``s = x + c max(A - x, 0)`` into ``s``, and their weighted moments.
+
+    Returns ``(sum w, sum w (s - ref), sum w (s - ref)^2, ref)`` with ``ref`` the first particle's
+    ``s`` (shifted sums: no cancellation however far along the route).
+    """
+    n = x.size
+    ref = 0.0
+    sw = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for i in range(n):
+        xi = x[i]
+        gap = anchor[i] - xi
+        si = xi + c[i] * gap if gap > 0.0 else xi
+        s[i] = si
+        if i == 0:
+            ref = si
+        wi = w[i]
+        dv = si - ref
+        sw += wi
+        s1 += wi * dv
+        s2 += wi * dv * dv
+    return sw, s1, s2, ref
+
+
+@njit
+def window_mass(s, w, lo, hi):
+    """``sum w [lo <= s <= hi]``."""
+    m = 0.0
+    for i in range(s.size):
+        si = s[i]
+        if lo <= si <= hi:
+            m += w[i]
+    return m
