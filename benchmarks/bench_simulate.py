@@ -1,9 +1,10 @@
 """Speed of the closed loop on the reference mission, against the filter alone.
 
 Runs ``missions/network-reference-1km.yaml`` (1.1 km, 25 configurations, 0.3 m/s, 1000 particles)
-once, recording every odometry increment and ranger reading fed to the particle filter, then replays
-those inputs into a fresh filter (same seed stream) and times its updates alone: the floor the rest of
-the loop adds to. Prints JSON::
+once, recording every odometry increment and ranger reading fed to the particle filter and every
+approach window the supervisor asked it about, then replays those into a fresh filter (same seed
+stream) and times its updates and outputs alone (predict, update, estimate, prob_in_window): the
+floor the rest of the loop adds to. Prints JSON::
 
     {"sim_time_s", "wall_time_s", "realtime_factor", "filter_alone_wall_time_s", "loop_over_filter",
      "readings", "success", "failure", "configurations_passed"}
@@ -56,10 +57,12 @@ def main() -> None:
                         start_s_m=float(sim.world.truth_to_map_s(m.scenario.start_s_m)))
     inputs = sim.filter_inputs
     t1 = time.perf_counter()
-    for delta, z in inputs:
+    for delta, z, windows in inputs:
         pf.predict(delta)
         pf.update(z)
         pf.estimate()
+        for lo, hi in windows:
+            pf.prob_in_window(lo, hi)
     alone = time.perf_counter() - t1
     print(json.dumps({
         "mission": m.name,

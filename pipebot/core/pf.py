@@ -210,8 +210,8 @@ def approach_window(route: Route, index: int, config, *, standoff_m: float = 0.0
 
 
 _LOG_CONTRADICTION = math.log(0.01)  # a reading scoring < 1 % of what a well-placed particle scores
-_EXP_FLOOR = -700.0
-_NOISE_BLOCK = 1 << 17  # normals drawn per call of the noise kernel (1 MiB)  # exp() of anything lower is denormal or 0, and numpy's exp is slow there
+_EXP_FLOOR = -700.0  # exp() of anything lower is denormal or 0, and numpy's exp is slow there
+_NOISE_BLOCK = 1 << 15  # normals drawn per call of the noise kernel (256 KiB: stays in cache)
 
 
 @dataclass(frozen=True)
@@ -228,6 +228,15 @@ class _Terms:
     log_ref_none: float
     min_range_m: float
     max_range_m: float
+
+    def log_p(self, r: float, z: float, no_echo: bool) -> float:
+        """``log p(z | r)`` for one expected reading ``r`` (the fused form, scalar)."""
+        a = self.scale
+        e = a * (r - z)
+        if no_echo:
+            return self.log_c0_none + math.log1p(math.exp(self.b_none - e * e))
+        short = self.short_echo / (a * r) if r > z else 0.0
+        return self.log_c0_echo + math.log1p(math.exp(self.b_echo - e * e) + short)
 
     @classmethod
     def of(cls, lik: MixtureLikelihood, noise_std_m: float) -> _Terms:
@@ -298,7 +307,10 @@ class ParticleFilter:
         self._rows = [np.ascontiguousarray(table.range_m[i], dtype=float) for i in range(k)]
         self._rows_scaled = [np.ascontiguousarray(self._terms[i].scale * np.maximum(row, rmin[i]))
                              for i, row in enumerate(self._rows)]
-        self._slopes = [_k.cell_slopes(self._grid, row) for row in self._rows_scaled]
+        self._padded = [_k.padded_table(self._grid, row) for row in self._rows_scaled]
+        self._rows_clamped = [(row / self._terms[i].scale).tolist()
+                              for i, row in enumerate(self._rows_scaled)]
+        self._const_cache: dict[tuple[int, int, float], float] = {}  # featureless no-echo readings
         # Where a row is constant, every particle in that stretch expects the same reading and
         # shares one likelihood: an update there changes no weight and is skipped. For each row,
         # the cumulative count of non-constant grid cells lets a single lookup tell.
@@ -324,7 +336,8 @@ class ParticleFilter:
         self._t2 = np.empty(n)
         self._mask = np.empty(n, dtype=bool)
         self._s = np.empty(n)
-        self._s_valid = False
+        self._s_valid = False  # _s and _est are those of the current particles and weights
+        self._est = (0.0, 0.0)
         self._x_range = None  # bounds of x (None: unknown)
         self._q_range = None  # bounds of q (None: q itself is stale)
         self._starts = np.concatenate([[0.0], self.layout.exits_m[:-1]])  # exit of the previous fitting
@@ -388,6 +401,7 @@ class ParticleFilter:
         self._c[sl] = 1.0 - kappa
         self._lower[sl] = self._starts[j]
         self._q_range = None
+        self._s_valid = False
 
     def _reset_weights(self):
         self.logw.fill(-math.log(self.n))
@@ -405,6 +419,7 @@ class ParticleFilter:
                     self.logw, self._wu):
             arr[:] = arr[order]
         self._q_range = None
+        self._s_valid = False
 
     def init_known(self, s_m: float, std_m: float) -> None:
         """Belief ``N(s_m, std_m^2)`` around a known start (map arc length)."""
@@ -490,7 +505,7 @@ class ParticleFilter:
         """
         if ranges_m is None:
             return self.ess
-        z_all = np.atleast_1d(np.asarray(ranges_m, dtype=float))
+        z_all = ranges_m if type(ranges_m) is np.ndarray else np.atleast_1d(np.asarray(ranges_m, float))
         if z_all.size != len(self._terms):
             raise ValueError(f"expected {len(self._terms)} readings, got {z_all.size}")
         x, logw, grid = self.x, self.logw, self._grid
@@ -517,7 +532,13 @@ class ParticleFilter:
             var = self._varying[k]
             if var[i_hi] == var[i_lo]:
                 # Every particle expects the same reading: one likelihood for all, no weight moves.
-                log_c0 += self.likelihoods[k].log_likelihood_one(self._rows[k][i_lo], z)
+                key = (k, i_lo, z)
+                lp = self._const_cache.get(key)
+                if lp is None:
+                    lp = tm.log_p(self._rows_clamped[k][i_lo], z, no_echo)
+                    if no_echo and len(self._const_cache) < 4096:
+                        self._const_cache[key] = lp
+                log_c0 += lp
                 continue
             if no_echo:
                 log_c0 += tm.log_c0_none
@@ -534,41 +555,46 @@ class ParticleFilter:
             self.log_evidence = log_c0
             self._after_weighting(log_c0 - log_ref, echo)
             return self.ess
-        for k, z, no_echo in active:
-            self._add_log_likelihood(k, z, no_echo)
         # Shift by a bound of the maximum (the previous one is <= 0 and no reading adds more than
         # ``bound``): no pass for the max, no overflow, and the top particle stays above
         # exp(-log N - bound), so the sum cannot underflow.
+        last = len(active) - 1
+        for i, (k, z, no_echo) in enumerate(active):
+            self._add_log_likelihood(k, z, no_echo, bound if i == last else None)
         wu = self._wu
-        _k.shifted_logw(logw, bound, _EXP_FLOOR, wu)
         np.exp(wu, out=wu)
-        tot, sq = _k.sum_and_squares(wu)
+        tot, sq, s1, s2, ref = _k.weight_sums_and_moments(self.x, self._anchor, self._c, wu, self._s)
         self._tot = tot
         shift = bound + math.log(tot)
         logw -= shift  # normalised: logsumexp(logw) = 0
         self.log_evidence = log_c0 + shift
         ess = tot * tot / sq
         self.ess = ess
-        self._s_valid = False
+        self._s_valid = True
+        m1 = s1 / tot
+        self._est = (ref + m1, math.sqrt(max(s2 / tot - m1 * m1, 0.0)))
         self._after_weighting(self.log_evidence - log_ref, echo)
         return ess
 
-    def _add_log_likelihood(self, k: int, z: float, no_echo: bool) -> None:
-        """``logw += log(p(z | x) / c0)`` for every particle, fused in place."""
+    def _add_log_likelihood(self, k: int, z: float, no_echo: bool, bound: float | None) -> None:
+        """``logw += log(p(z | x) / c0)`` for every particle, fused in place; if ``bound`` is
+        given (the last reading of the update), also ``_wu = max(logw - bound, floor)``."""
         tm = self._terms[k]
         t, t2 = self._t1, self._t2
         b = tm.b_none if no_echo else tm.b_echo
         short = not no_echo  # a nearer echo than expected is possible
-        # t = (a (r - z))^2 and t2 = a r where a r > a z (else inf), r read from the table at q
-        _k.hit_exponents(self._q, self._grid, self._rows_scaled[k], self._slopes[k], tm.scale * z,
-                         b - _EXP_FLOOR, t, short, t2)
-        np.subtract(b, t, out=t)
+        # t = b - (a (r - z))^2 and t2 = a r where a r > a z (else inf), r read from the table at q
+        grid, row, slope = self._padded[k]
+        _k.hit_exponents(self._q, grid, row, slope, tm.scale * z, b, b - _EXP_FLOOR, t, short, t2)
         np.exp(t, out=t)
         if short:
             np.divide(tm.short_echo, t2, out=t2)
             t += t2
         np.log1p(t, out=t)  # log(p / c0) >= 0
-        self.logw += t
+        if bound is None:
+            self.logw += t
+        else:
+            _k.accumulate_and_shift(self.logw, t, bound, _EXP_FLOOR, self._wu)
 
     def _after_weighting(self, log_relative_evidence: float, echo: bool) -> None:
         cfg = self.config
@@ -746,16 +772,17 @@ class ParticleFilter:
             self._moments()
         return self._s
 
-    def _moments(self) -> tuple[float, float, float, float]:
-        m = _k.map_moments(self.x, self._anchor, self._c, self._wu, self._s)
+    def _moments(self) -> None:
+        sw, s1, s2, ref = _k.map_moments(self.x, self._anchor, self._c, self._wu, self._s)
+        m1 = s1 / sw
+        self._est = (ref + m1, math.sqrt(max(s2 / sw - m1 * m1, 0.0)))
         self._s_valid = True
-        return m
 
     def estimate(self) -> tuple[float, float]:
         """Weighted mean and standard deviation of the map arc length [m]."""
-        sw, s1, s2, ref = self._moments()
-        m1 = s1 / sw
-        return ref + m1, math.sqrt(max(s2 / sw - m1 * m1, 0.0))
+        if not self._s_valid:  # (the estimate is kept with the map positions it comes from)
+            self._moments()
+        return self._est
 
     def prob_in_window(self, lo_m: float, hi_m: float) -> float:
         """Posterior probability that the robot's map arc length is in ``[lo_m, hi_m]``."""

@@ -18,7 +18,19 @@ import math
 
 import numpy as np
 
-from pipebot.core.dynamics import njit
+from pipebot.core.dynamics import HAVE_NUMBA, njit
+
+if HAVE_NUMBA:
+    from numba import njit as _numba_njit
+
+    def njit_sums(fn):
+        """:func:`njit`, with sums allowed to be reordered (``reassoc``, ``nsz``): the reductions
+        are vectorised (3x faster); a sum then differs from a left-to-right loop's in its last
+        bits, the same on every run."""
+        return _numba_njit(cache=True, error_model="numpy", fastmath={"reassoc", "nsz"})(fn)
+
+else:  # pragma: no cover - exercised only without numba
+    njit_sums = njit
 
 
 @njit
@@ -85,7 +97,7 @@ def cell_slopes(grid, row):
 
 @njit
 def _cell(grid, qi):
-    """``j`` with ``grid[j] <= qi < grid[j + 1]`` by bisection (``grid[0] < qi < grid[-1]``)."""
+    """``j`` with ``grid[j] <= qi < grid[j + 1]`` by bisection (``grid[0] <= qi < grid[-1]``)."""
     lo = 0
     hi = grid.size - 1
     while hi - lo > 1:
@@ -97,54 +109,56 @@ def _cell(grid, qi):
     return lo
 
 
+def padded_table(grid, row):
+    """``(grid, row, slope)`` with a sentinel point far beyond each end (the end values repeated):
+    :func:`hit_exponents` then needs no end tests, and reads constant values beyond the ends as
+    ``np.interp`` does."""
+    g = np.concatenate([[grid[0] - 1e12], grid, [grid[-1] + 1e12]])
+    r = np.concatenate([[row[0]], row, [row[-1]]])
+    return g, r, cell_slopes(g, r)
+
+
 @njit
-def hit_exponents(q, grid, row, slope, zs, cap, t, short, t2):
-    """``t = min((row(q) - zs)^2, cap)``; if ``short``, ``t2 = row(q)`` where ``row(q) > zs``
+def hit_exponents(q, grid, row, slope, zs, b, cap, t, short, t2):
+    """``t = b - min((row(q) - zs)^2, cap)``; if ``short``, ``t2 = row(q)`` where ``row(q) > zs``
     (a nearer echo than expected is possible), else ``inf`` (numpy then divides, vectorised).
 
-    ``row`` is the scaled table (``a r``) on ``grid``, linear in between (``slope``: from
-    :func:`cell_slopes`) and constant beyond the ends (``np.interp``'s convention). The search walks
-    from the previous particle's cell: particles are kept nearly sorted, so it moves by at most a
-    cell; a particle farther away is found by bisection.
+    ``grid, row, slope``: the scaled table (``a r``) from :func:`padded_table`, linear in between.
+    The search walks from the previous particle's cell: particles are kept nearly sorted, so it
+    moves by at most a cell; a particle farther away is found by bisection.
     """
-    n = q.size
-    g = grid.size
-    g0 = grid[0]
-    g1 = grid[g - 1]
-    j = 0
-    for i in range(n):
+    j = 1
+    floor = b - cap
+    for i in range(q.size):
         qi = q[i]
-        if qi <= g0:
-            r = row[0]
-        elif qi >= g1:
-            r = row[g - 1]
-        else:
-            # grid[j] <= qi < grid[j + 1]: one step from the last cell, else bisect
+        # grid[j] <= qi < grid[j + 1]: one step from the last cell, else bisect
+        if grid[j] > qi:
+            j -= 1
             if grid[j] > qi:
-                j -= 1
-                if grid[j] > qi:
-                    j = _cell(grid, qi)
-            elif grid[j + 1] <= qi:
-                j += 1
-                if grid[j + 1] <= qi:
-                    j = _cell(grid, qi)
-            r = row[j] + (qi - grid[j]) * slope[j]
+                j = _cell(grid, qi)
+        elif grid[j + 1] <= qi:
+            j += 1
+            if grid[j + 1] <= qi:
+                j = _cell(grid, qi)
+        r = row[j] + (qi - grid[j]) * slope[j]
         e = r - zs
         e *= e
-        t[i] = e if e < cap else cap
+        t[i] = b - e if e < cap else floor
         if short:
             t2[i] = r if r > zs else math.inf
 
 
 @njit
-def shifted_logw(logw, bound, floor, out):
-    """``out = max(logw - bound, floor)`` (the exponent of the unnormalised weights)."""
+def accumulate_and_shift(logw, t, bound, floor, out):
+    """``logw += t``, then ``out = max(logw - bound, floor)`` (one pass)."""
     for i in range(logw.size):
-        v = logw[i] - bound
+        v = logw[i] + t[i]
+        logw[i] = v
+        v -= bound
         out[i] = v if v > floor else floor
 
 
-@njit
+@njit_sums
 def sum_and_squares(w):
     """``(sum w, sum w^2)``."""
     s = 0.0
@@ -156,7 +170,35 @@ def sum_and_squares(w):
     return s, s2
 
 
-@njit
+@njit_sums
+def weight_sums_and_moments(x, anchor, c, w, s):
+    """:func:`sum_and_squares` of ``w`` and :func:`map_moments` in one pass.
+
+    Returns ``(sum w, sum w^2, sum w (s - ref), sum w (s - ref)^2, ref)``.
+    """
+    n = x.size
+    ref = 0.0
+    sw = 0.0
+    sq = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for i in range(n):
+        xi = x[i]
+        gap = anchor[i] - xi
+        si = xi + c[i] * gap if gap > 0.0 else xi
+        s[i] = si
+        if i == 0:
+            ref = si
+        wi = w[i]
+        dv = si - ref
+        sw += wi
+        sq += wi * wi
+        s1 += wi * dv
+        s2 += wi * dv * dv
+    return sw, sq, s1, s2, ref
+
+
+@njit_sums
 def map_moments(x, anchor, c, w, s):
     """Map arc lengths ``s = x + c max(A - x, 0)`` into ``s``, and their weighted moments.
 
@@ -183,7 +225,7 @@ def map_moments(x, anchor, c, w, s):
     return sw, s1, s2, ref
 
 
-@njit
+@njit_sums
 def window_mass(s, w, lo, hi):
     """``sum w [lo <= s <= hi]``."""
     m = 0.0

@@ -77,13 +77,16 @@ _S, _V, _ENERGY = int(X.S), int(X.V), int(X.ENERGY_J)
 _ANGLE1, _ANGLE2, _ANGLE3 = int(X.ANGLE1), int(X.ANGLE2), int(X.ANGLE3)
 
 
-def _measure(params, distance_m: float, rng: np.random.Generator) -> float:
+RANGER_DRAW_BLOCK = 256  # readings whose ranger noise is drawn at once (a Generator call costs ~1 us)
+
+
+def _measure(params, distance_m: float, normal: float, u: float, spurious01: float,
+             dropout01: float) -> float:
     """One ranger reading for a geometric echo distance (scalar form of RangerModel.measure).
 
-    Draws in the same order as :meth:`pipebot.core.sensors.RangerModel.measure` (normal, uniform,
-    spurious uniform, dropout uniform), so both give the same reading from the same generator. The
-    three uniforms come from one ``rng.random(3)`` call: ``rng.uniform(a, b)`` is
-    ``a + (b - a) * rng.random()``, so the numbers are the same, for a third of the calls.
+    The draws are given: a standard normal (noise), and three uniforms on [0, 1) (spurious or
+    not, the spurious reading, dropout or not), as :meth:`pipebot.core.sensors.RangerModel.measure`
+    uses them, which gives the same reading from the same draws.
     """
     per_m, zmin, zmax, noise, res, p_spur, p_drop = params
     clean = distance_m * per_m
@@ -91,8 +94,7 @@ def _measure(params, distance_m: float, rng: np.random.Generator) -> float:
         clean = zmax
     if clean < zmin:
         clean = zmin
-    z = clean + noise * rng.standard_normal()
-    u, spurious01, dropout01 = rng.random(3).tolist()
+    z = clean + noise * normal
     if u < p_spur:
         z = zmin + (zmax - zmin) * spurious01
     if res > 0:
@@ -198,8 +200,9 @@ class Simulation:
     use_filter : bool
         False replaces the particle filter by dead reckoning from the encoders (for comparison).
     record_filter_inputs : bool
-        Keep every odometry increment and reading fed to the filter (``filter_inputs``), to replay
-        the filter alone (the simulate benchmark).
+        Keep every odometry increment and reading fed to the filter and the approach windows the
+        supervisor asked it about (``filter_inputs``), to replay the filter alone (the simulate
+        benchmark).
     map_table : RangeTable, optional
         The map's expected readings (``mission_range_table(plan.route, sensors)``), if already
         computed (it depends only on the plan: a campaign computes it once).
@@ -256,13 +259,17 @@ class Simulation:
         self._counts = self._read_counts()
         self._est = (float(self.world.truth_to_map_s(start_truth)), float(m.filter.init_std_m))
         self._z = np.zeros(len(self.rangers))
+        self._draws: list = []  # per reading, per ranger: (normal, u, spurious01, dropout01)
+        self._draw_at = 0
         self._ranger_params = [(r.reading_per_metre, r.min_range_m, r.max_range_m, r.noise_std_m,
                                 r.resolution_m, r.spurious_prob, r.dropout_prob) for r in self.rangers]
         # scalar look-ups of the loop on Python floats (numpy.interp's numbers, without its overhead)
         self._truth_ranges = _ScalarInterp(self.truth_table.s_m, self.truth_table.range_m[:len(self.rangers)])
         self._truth_to_map = _ScalarInterp(self.world.truth_breaks_m, self.world.map_breaks_m)
         self._n_readings = 0
-        self.filter_inputs: list[tuple[float, np.ndarray]] | None = [] if record_filter_inputs else None
+        # per reading: (odometry increment, readings, approach windows queried)
+        self.filter_inputs: list[tuple[float, np.ndarray, list]] | None = \
+            [] if record_filter_inputs else None
         self._slip_rate = m.scenario.slip_burst_rate_per_m
         self._kidnap_cfg = m.scenario.kidnap
         # Supervisor.
@@ -442,18 +449,23 @@ class Simulation:
         look = self._truth_ranges
         j = look.locate(s_true)
         z = self._z
-        rng = self.rng_ranger
+        if self._draw_at >= len(self._draws):
+            self._draws = self._draw_ranger_noise()
+            self._draw_at = 0
+        draws = self._draws[self._draw_at]
+        self._draw_at += 1
         expected0 = 0.0
         for i, r in enumerate(self._ranger_params):
             e = look.value(j, s_true, i)
             if i == 0:
                 expected0 = e
-            z[i] = _measure(r, e, rng)
+            normal, u, spur01, drop01 = draws[i]
+            z[i] = _measure(r, e, normal, u, spur01, drop01)
         self._last_range = z[0]
         # Filter (or dead reckoning).
         self.dead_reckoning_s += delta
         if self.filter_inputs is not None:
-            self.filter_inputs.append((delta, z.copy()))
+            self.filter_inputs.append((delta, z.copy(), []))
         if self.use_filter:
             self.pf.predict(delta)
             self.pf.update(z)
@@ -466,8 +478,19 @@ class Simulation:
             self._record(expected0, xl)
         self._check_outcomes(xl)
 
+    def _draw_ranger_noise(self) -> list:
+        """The rangers' random draws for the next RANGER_DRAW_BLOCK readings (from rng_ranger)."""
+        k = len(self.rangers)
+        rng = self.rng_ranger
+        d = np.empty((RANGER_DRAW_BLOCK, k, 4))
+        d[:, :, 0] = rng.standard_normal((RANGER_DRAW_BLOCK, k))
+        d[:, :, 1:] = rng.random((RANGER_DRAW_BLOCK, k, 3))
+        return d.tolist()
+
     def _prob_in_window(self, lo: float, hi: float) -> float:
         if self.use_filter:
+            if self.filter_inputs is not None:
+                self.filter_inputs[-1][2].append((lo, hi))
             return self.pf.prob_in_window(lo, hi)
         return 1.0 if lo <= self.dead_reckoning_s <= hi else 0.0
 

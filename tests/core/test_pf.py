@@ -397,3 +397,28 @@ def test_switch_points_within_5_cm_in_99_percent_of_200_runs():
             errors.extend(errs)
             runs_ok += len(errs) == n_cfg and max(abs(e) for e in errs) < TOL_M
     assert runs_ok >= 198, f"{runs_ok}/200 runs with every switch within 5 cm (errors {np.round(errors, 3)})"
+
+
+def test_estimate_is_that_of_the_current_particles_and_weights(scene):
+    """The estimate kept from an update's fused pass equals one computed afresh, through predicts,
+    updates, resampling and crossings."""
+    world, tt = scene.world(1)
+    cfg = scene.mission.filter
+    pf = ParticleFilter(scene.plan.route, scene.table, cfg, 400, rng=np.random.default_rng(2),
+                        range_noise_std_m=scene.ranger.noise_std_m,
+                        min_range_m=scene.ranger.min_range_m)
+    ds = SPEED / RATE_HZ
+    s = ds * np.arange(1, 1300)
+    z = scene.ranger.measure(tt.expected(world.map_to_truth_s(s)) / scene.ranger.reading_per_metre,
+                             rng=np.random.default_rng(3))
+    for k in range(s.size):
+        pf.predict(ds)
+        pf.update(z[k : k + 1])
+        mean, std = pf.estimate()
+        w = np.exp(pf.logw)  # from the log weights, not the kept linear ones
+        a = pf._anchor
+        sm = np.where(pf.x < a, a - pf.kappa * (a - pf.x), pf.x)  # from the state, afresh
+        ref = np.average(sm, weights=w)
+        assert mean == pytest.approx(ref, abs=1e-9)
+        assert std == pytest.approx(math.sqrt(np.average((sm - ref) ** 2, weights=w)), abs=1e-7)
+    assert pf.n_resamples > 0

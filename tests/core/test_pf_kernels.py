@@ -31,15 +31,15 @@ def test_hit_exponents_match_numpy_interp(table, order):
     elif order == "two_clouds":  # far jumps between neighbours: the bisection path
         q = np.r_[rng.uniform(5.02, 5.04, 300), rng.uniform(12.0, 13.0, 300)]
         q = q[rng.permutation(q.size)]
-    slope = K.cell_slopes(grid, row)
-    zs, cap = 80.0, 700.0
+    pg, pr, ps = K.padded_table(grid, row)
+    zs, b, cap = 80.0, 7.5, 707.5
     t, t2 = np.empty(q.size), np.full(q.size, -1.0)
-    K.hit_exponents(q, grid, row, slope, zs, cap, t, True, t2)
+    K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, True, t2)
     r = np.interp(q, grid, row)
-    np.testing.assert_allclose(t, np.minimum((r - zs) ** 2, cap), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(t, b - np.minimum((r - zs) ** 2, cap), rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(t2, np.where(r > zs, r, math.inf), rtol=1e-12)
     t3 = np.full(q.size, -1.0)
-    K.hit_exponents(q, grid, row, slope, zs, cap, t, False, t3)
+    K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, False, t3)
     assert np.all(t3 == -1.0)  # no short term asked: untouched
 
 
@@ -82,9 +82,14 @@ def test_moments_sums_and_window_mass():
     assert tot == pytest.approx(w.sum()) and sq == pytest.approx(np.dot(w, w))
     lo, hi = 999.9, 1000.1
     assert K.window_mass(s, w, lo, hi) == pytest.approx(w[(s >= lo) & (s <= hi)].sum())
+    logw = np.log(w + 1e-300) - 695.0
+    inc = rng.uniform(0.0, 8.0, n)
+    expect = logw + inc
     out = np.empty(n)
-    K.shifted_logw(np.log(w + 1e-300), 0.5, -700.0, out)
-    np.testing.assert_allclose(out, np.maximum(np.log(w + 1e-300) - 0.5, -700.0))
+    K.accumulate_and_shift(logw, inc, 0.5, -700.0, out)
+    np.testing.assert_array_equal(logw, expect)
+    np.testing.assert_allclose(out, np.maximum(expect - 0.5, -700.0))
+    assert np.any(out == -700.0)  # the floor is reached
 
 
 def test_fill_normals_is_a_standard_normal_stream_from_the_generator():
@@ -95,3 +100,18 @@ def test_fill_normals_is_a_standard_normal_stream_from_the_generator():
     assert abs(a.mean()) < 0.01 and abs(a.std() - 1.0) < 0.01
     # tails: P(|N| > 3) = 0.0027
     assert abs(np.mean(np.abs(a) > 3.0) - 0.0027) < 0.0006
+
+
+def test_weight_sums_and_moments_match_the_separate_passes():
+    rng = np.random.default_rng(4)
+    n = 1500
+    x = 500.0 + rng.uniform(-1.0, 1.0, n)
+    anchor = np.full(n, 500.5)
+    c = rng.normal(0.0, 0.03, n)
+    w = rng.uniform(0.0, 1.0, n)
+    s_a, s_b = np.empty(n), np.empty(n)
+    tot, sq, s1, s2, ref = K.weight_sums_and_moments(x, anchor, c, w, s_a)
+    assert (tot, sq) == pytest.approx(K.sum_and_squares(w))
+    sw, t1, t2, ref_b = K.map_moments(x, anchor, c, w, s_b)
+    np.testing.assert_array_equal(s_a, s_b)
+    assert (tot, s1, s2, ref) == pytest.approx((sw, t1, t2, ref_b))

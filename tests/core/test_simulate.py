@@ -78,9 +78,28 @@ def test_scalar_measurement_matches_the_ranger_model(spur, drop):
                         assumed_sound_speed_m_per_s=1482.0)
     params = (model.reading_per_metre, model.min_range_m, model.max_range_m, model.noise_std_m,
               model.resolution_m, model.spurious_prob, model.dropout_prob)
-    r1, r2 = np.random.default_rng(11), np.random.default_rng(11)
+    rng = np.random.default_rng(11)
+
+    class Given:
+        """Hands RangerModel.measure the draws given to _measure, in the order it asks."""
+
+        def __init__(self, normal, u, spurious01, dropout01):
+            self.normal, self.u, self.spur, self.drop = normal, u, spurious01, dropout01
+
+        def standard_normal(self, n):
+            return np.full(n, self.normal)
+
+        def random(self, n):
+            v, self.u = self.u, self.drop  # first call: u; second: the dropout draw
+            return np.full(n, v)
+
+        def uniform(self, lo, hi, n):
+            return np.full(n, lo + (hi - lo) * self.spur)
+
     for d in np.r_[np.linspace(0.0, 5.0, 60), np.inf]:
-        assert _measure(params, float(d), r1) == pytest.approx(float(model.measure(d, rng=r2)[0]), abs=1e-12)
+        normal, u, sp, dr = float(rng.standard_normal()), *rng.random(3).tolist()
+        got = _measure(params, float(d), normal, u, sp, dr)
+        assert got == pytest.approx(float(model.measure(d, rng=Given(normal, u, sp, dr))[0]), abs=1e-12)
 
 
 CLOSE_FITTINGS = """
