@@ -105,6 +105,8 @@ filter:
   # Recovery off here: in a main whose fittings look alike to the ranger, re-injected particles
   # lock onto a look-alike fitting after a long coast (measured: 1 of 8 seeds lost with uniform
   # injection, 3 of 6 with sensor resetting, 0 of 8 without). Turn it on for kidnap scenarios.
+  # With it off, relocalization (on by default) re-draws particles near the belief when three
+  # echoes in a row contradict it (docs/localization.md).
   recovery: false
 scenario:
   map_length_error_frac: 0.05

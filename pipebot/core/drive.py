@@ -192,7 +192,112 @@ def _make_loop(fingerprint: int):
                     break
         return n, event, n_rec
 
-    return njit(run_ticks)
+    ticks = njit(run_ticks)
+
+    def run_readings(pp, tab, cp, x, cs, cmd, period, n_read, noise, noise_start, work, rec,
+                     counts, counts_per_rad, metres_per_count, tgrid, trows, rpar, draws,
+                     out_delta, out_z, out_exp0, out_x, out_cs, out_volts):
+        volts = work[work.shape[0] - 1]
+        n_sensors = trows.shape[0]
+        j = -1
+        for r in range(n_read):
+            n, event, _ = ticks(pp, tab, cp, x, cs, cmd, period, noise, noise_start + r * period,
+                                rec, 0, True, work)
+            if event != 0 or n < period:
+                return r, n, event
+            c1 = math.floor(x[9] * counts_per_rad)
+            c2 = math.floor(x[10] * counts_per_rad)
+            c3 = math.floor(x[11] * counts_per_rad)
+            out_delta[r] = ((c1 - counts[0]) + (c2 - counts[1]) + (c3 - counts[2])) \
+                * metres_per_count / 3.0
+            counts[0] = c1
+            counts[1] = c2
+            counts[2] = c3
+            s = x[0]
+            j = interval(tgrid, s, j)
+            for i in range(n_sensors):
+                e = interp_at(tgrid, trows[i], j, s)
+                if i == 0:
+                    out_exp0[r] = e
+                out_z[r, i] = ranger_reading(rpar[i], e, draws[r, i, 0], draws[r, i, 1],
+                                             draws[r, i, 2], draws[r, i, 3])
+            for i in range(x.size):
+                out_x[r, i] = x[i]
+            for i in range(cs.size):
+                out_cs[r, i] = cs[i]
+            for i in range(volts.size):
+                out_volts[r, i] = volts[i]
+        return n_read, period, 0
+
+    return ticks, njit(run_readings)
+
+
+@njit
+def interval(xp, x, hint):
+    """``j`` with ``xp[j] <= x < xp[j + 1]`` (-1 left of ``xp[0]``, ``n - 1`` from ``xp[-1]``),
+    trying ``hint`` first: ``bisect_right(xp, x) - 1``."""
+    last = xp.size - 1
+    if 0 <= hint < last and xp[hint] <= x < xp[hint + 1]:
+        return hint
+    lo = 0
+    hi = xp.size
+    while lo < hi:  # bisect_right
+        mid = (lo + hi) >> 1
+        if x < xp[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo - 1
+
+
+@njit
+def interp_at(xp, fp, j, x):
+    """``numpy.interp(x, xp, fp)`` in interval ``j`` from :func:`interval`, with numpy's rules
+    (and numbers): ``fp[0]`` left, ``fp[-1]`` at or right of ``xp[-1]``, ``fp[j]`` at ``xp[j]``, the
+    slope from the other end if one end gives NaN."""
+    last = xp.size - 1
+    if j < 0:
+        return fp[0]
+    if j >= last:
+        return fp[last]
+    x0 = xp[j]
+    y0 = fp[j]
+    if x0 == x:
+        return y0
+    y1 = fp[j + 1]
+    x1 = xp[j + 1]
+    slope = (y1 - y0) / (x1 - x0)
+    out = slope * (x - x0) + y0
+    if out != out:
+        out = slope * (x - x1) + y1
+        if out != out and y0 == y1:
+            out = y0
+    return out
+
+
+@njit
+def ranger_reading(par, distance_m, normal, u, spurious01, dropout01):
+    """One ranger reading from a geometric echo distance and its draws (a standard normal, three
+    uniforms on [0, 1)); ``par``: (reading per metre, min, max, noise std, resolution, spurious
+    probability, dropout probability). The scalar form of
+    :meth:`pipebot.core.sensors.RangerModel.measure`."""
+    zmin = par[1]
+    zmax = par[2]
+    res = par[4]
+    clean = distance_m * par[0]
+    if not clean < zmax:  # also NaN/inf: no echo
+        clean = zmax
+    if clean < zmin:
+        clean = zmin
+    z = clean + par[3] * normal
+    if u < par[5]:
+        z = zmin + (zmax - zmin) * spurious01
+    if res > 0:
+        z = round(z / res) * res
+    z = min(max(z, zmin), zmax)
+    if (clean >= zmax and u >= par[5]) or dropout01 < par[6]:
+        z = zmax
+    return z
 
 
 _LOOP = None
@@ -202,7 +307,12 @@ def _loop():
     global _LOOP
     if _LOOP is None:
         _LOOP = _make_loop(_kernel_fingerprint())
-    return _LOOP
+    return _LOOP[0]
+
+
+def _readings_loop():
+    _loop()
+    return _LOOP[1]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -392,6 +502,7 @@ class MotionStepper:
         self._block = noise_block
         self._noise_at = self._noise.shape[0]  # first unused row of a drawn block (none drawn yet)
         self._noise_rng: np.random.Generator | None = None
+        self._batch_start = 0
         self._work = np.zeros((WORK_SHAPE[0] + 2, WORK_SHAPE[1]))
         self._noisy = model.gyro_noise_std_rad_per_s > 0
         self._fn = _loop()
@@ -412,6 +523,43 @@ class MotionStepper:
                 start = self._block_rows(n_ticks, rng)
         return self._fn(self._plant, self._table, self._ctrl, self.x, self.cs, command, n_ticks, noise,
                         start, self.records, self.record_every, stop_on_event, self._work)
+
+    def run_readings(self, command: np.ndarray, period: int, n_read: int, rng: np.random.Generator,
+                     sensing, out) -> tuple[int, int, int]:
+        """Run ``n_read`` reading periods of ``period`` ticks in one compiled call, reading the
+        encoders and rangers at the end of each (the closed-loop simulator's fast path).
+
+        ``sensing``: ``(counts, counts_per_rad, metres_per_count, truth_grid, truth_rows,
+        ranger_params, draws)`` (``counts``: int64 (3,), updated; ``draws``: (n_read, k, 4)).
+        ``out``: ``(delta, z, expected0, x, cs, volts)`` arrays with at least ``n_read`` rows,
+        filled per completed reading (the state after it). Returns ``(readings completed, ticks run
+        in the next one, event)``: an event (or a short period) ends the call inside reading
+        ``readings completed``, after that many ticks. The gyro noise is the same as step by step
+        (``noise_block`` > 1 is needed to hold ``n_read * period`` rows); :meth:`rewind_noise`
+        gives back what a discarded tail did not use.
+        """
+        n_ticks = period * n_read
+        if self._block * self.max_ticks < n_ticks or period > self.max_ticks:
+            raise ValueError(f"{n_read} readings of {period} ticks exceed the noise block")
+        start = self._block_rows(n_ticks, rng) if self._noisy else 0
+        self._batch_start = start
+        counts, cpr, mpc, tgrid, trows, rpar, draws = sensing
+        delta, z, exp0, xs, css, volts = out
+        return _readings_loop()(self._plant, self._table, self._ctrl, self.x, self.cs, command,
+                                period, n_read, self._noise, start, self._work, self.records,
+                                counts, cpr, mpc, tgrid, trows, rpar, draws, delta, z, exp0, xs,
+                                css, volts)
+
+    def rewind_noise(self, ticks_used: int) -> None:
+        """After :meth:`run_readings`: only its first ``ticks_used`` ticks are kept (the state was
+        set back to theirs), so the gyro noise of the rest is handed out again, in order."""
+        if self._noisy:
+            self._noise_at = self._batch_start + ticks_used
+
+    @property
+    def volts(self) -> np.ndarray:
+        """The motor voltages applied in the last tick (a view of the controller's buffer)."""
+        return self._work[self._work.shape[0] - 1]
 
     def _block_rows(self, n_ticks: int, rng: np.random.Generator) -> int:
         """First row of the next ``n_ticks`` rows of drawn noise (drawing a new block if needed)."""

@@ -78,6 +78,8 @@ _ANGLE1, _ANGLE2, _ANGLE3 = int(X.ANGLE1), int(X.ANGLE2), int(X.ANGLE3)
 
 
 RANGER_DRAW_BLOCK = 256  # readings whose ranger noise is drawn at once (a Generator call costs ~1 us)
+NOISE_BLOCK_READINGS = 64  # reading periods of gyro noise drawn at once
+BATCH_READINGS = 32  # reading periods run in one compiled call on straight pipe (_batch_step)
 
 
 def _measure(params, distance_m: float, normal: float, u: float, spurious01: float,
@@ -242,7 +244,7 @@ class Simulation:
         self.period_ticks = max(rate_period_ticks(r.rate_hz, self.dt_s) for r in self.rangers)
         # the gyro noise of 64 readings is drawn at once (the same numbers, fewer rng calls)
         self.stepper = MotionStepper(self.model, state, max_ticks=self.period_ticks, record_every=0,
-                                     noise_block=64)
+                                     noise_block=NOISE_BLOCK_READINGS)
         # compile (or load from numba's cache) the kernel now, so that run()'s wall time and the
         # real-time factor measure the simulation, not the compiler; zero ticks change nothing
         self.stepper.step(Phase1(ctl.speed_m_per_s).as_array(), 0, self.rng_plant, True)
@@ -260,9 +262,26 @@ class Simulation:
         self._est = (float(self.world.truth_to_map_s(start_truth)), float(m.filter.init_std_m))
         self._z = np.zeros(len(self.rangers))
         self._draws: list = []  # per reading, per ranger: (normal, u, spurious01, dropout01)
+        self._draws_arr = np.zeros((0, len(self.rangers), 4))
         self._draw_at = 0
+        # the batched path (_batch_step): its inputs and per-reading outputs
+        self._batch = BATCH_READINGS if self.period_ticks * BATCH_READINGS <= self.stepper.max_ticks * \
+            NOISE_BLOCK_READINGS else 0
+        nb = max(self._batch, 1)
+        self._b_counts = np.zeros(3, dtype=np.int64)
+        self._b_out = (np.zeros(nb), np.zeros((nb, len(self.rangers))), np.zeros(nb),
+                       np.zeros((nb, self.stepper.x.size)), np.zeros((nb, self.stepper.cs.size)),
+                       np.zeros((nb, self.stepper.volts.size)))
+        self._b_grid = np.ascontiguousarray(self.truth_table.s_m, dtype=float)
+        self._b_rows = np.ascontiguousarray(self.truth_table.range_m[:len(self.rangers)], dtype=float)
         self._ranger_params = [(r.reading_per_metre, r.min_range_m, r.max_range_m, r.noise_std_m,
                                 r.resolution_m, r.spurious_prob, r.dropout_prob) for r in self.rangers]
+        self._b_rpar = np.array(self._ranger_params, dtype=float).reshape(len(self.rangers), 7)
+        if self._batch:  # compile (or load) the batched kernel before the clock too: zero readings
+            self.stepper.run_readings(Phase1(ctl.speed_m_per_s).as_array(), self.period_ticks, 0,
+                                      self.rng_plant, (self._b_counts, 1.0, 1.0, self._b_grid,
+                                                       self._b_rows, self._b_rpar,
+                                                       self._draws_arr[:0]), self._b_out)
         # scalar look-ups of the loop on Python floats (numpy.interp's numbers, without its overhead)
         self._truth_ranges = _ScalarInterp(self.truth_table.s_m, self.truth_table.range_m[:len(self.rangers)])
         self._truth_to_map = _ScalarInterp(self.world.truth_breaks_m, self.world.map_breaks_m)
@@ -316,6 +335,7 @@ class Simulation:
         self._last_range = self.rangers[0].max_range_m
         self._record(self.truth_table.expected(start_truth, 0))
         self.wall_time_s = 0.0
+        self._t_end = math.inf
 
     def _config_visible(self, index: int) -> bool:
         """Whether the rangers get an echo of CT entry ``index`` in the metre and a half before it."""
@@ -372,6 +392,7 @@ class Simulation:
         t_end = math.inf if sim_seconds is None else self.t_s + sim_seconds
         t0 = time.perf_counter()
         dt = self.dt_s
+        self._t_end = t_end
         try:
             while not self.done and self.tick * dt < t_end:
                 self._reading_step()
@@ -388,7 +409,14 @@ class Simulation:
         return [math.floor(xl[_ANGLE1] * k), math.floor(xl[_ANGLE2] * k), math.floor(xl[_ANGLE3] * k)]
 
     def _reading_step(self) -> None:
-        left = self.period_ticks
+        if (self._batch and self.target.phase == PHASE_TRACK
+                and (self._kidnap_cfg is None or self._kidnapped)):
+            self._batch_step()
+        else:
+            self._finish_reading(self.period_ticks)
+
+    def _finish_reading(self, left: int) -> None:
+        """Run the reading period's remaining ``left`` ticks, then sense and decide."""
         step = self.stepper.step
         rng = self.rng_plant
         while left > 0 and not self.done:
@@ -403,6 +431,61 @@ class Simulation:
             self._record(self._expected_now())
             return
         self._sense_and_decide()
+
+    def _batch_step(self) -> None:
+        """Up to BATCH_READINGS reading periods in one compiled call, then their readings through
+        the filter and the supervisor one by one: the same run as period by period.
+
+        The plant runs ahead under the current command (phase 1); if the supervisor changes it, or
+        the run ends, after reading ``r`` of the batch, the plant is set back to its state after
+        ``r`` (kept per reading) and the gyro noise of the rest is handed out again, so nothing
+        that happened in the discarded tail counts. The encoders and rangers are read in the
+        compiled code (:func:`pipebot.core.drive.ranger_reading`, the same numbers as
+        :func:`_measure`); slip bursts, the filter, the supervisor and the outcome checks run here,
+        in order, on each reading's state.
+        """
+        if self._draw_at >= len(self._draws):
+            self._draw_ranger_noise()
+        st = self.stepper
+        period = self.period_ticks
+        n = min(self._batch, len(self._draws) - self._draw_at)
+        if self._t_end != math.inf:  # run(sim_seconds) stops where the per-reading loop would
+            n = max(1, min(n, math.ceil((self._t_end - self.tick * self.dt_s) / (period * self.dt_s)
+                                        - 1e-9)))
+        target = self.target
+        b_counts = self._b_counts
+        b_counts[0], b_counts[1], b_counts[2] = self._counts
+        sensing = (b_counts, self._counts_per_rad, self._metres_per_count, self._b_grid,
+                   self._b_rows, self._b_rpar, self._draws_arr[self._draw_at:self._draw_at + n])
+        delta, z, exp0, xs, css, volts = self._b_out
+        done_r, part, event = st.run_readings(target.command, period, n, self.rng_plant, sensing,
+                                              self._b_out)
+        x_end, cs_end, v_end = st.x.copy(), st.cs.copy(), st.volts.copy()
+        x, zbuf = st.x, self._z
+        kc = self._counts_per_rad
+        for r in range(done_r):
+            x[:] = xs[r]  # the state after reading r, as the per-reading path holds it
+            xl = xs[r].tolist()
+            self.tick += period
+            self._counts = [math.floor(xl[_ANGLE1] * kc), math.floor(xl[_ANGLE2] * kc),
+                            math.floor(xl[_ANGLE3] * kc)]
+            self._draw_at += 1
+            zbuf[:] = z[r]
+            self._decide(float(delta[r]), xl, float(exp0[r]))
+            if self.done or self.target is not target:
+                st.cs[:] = css[r]
+                st.volts[:] = volts[r]
+                st.rewind_noise((r + 1) * period)
+                return
+        x[:] = x_end
+        st.cs[:] = cs_end
+        st.volts[:] = v_end
+        if done_r < n:  # an event (or a short period) inside reading done_r, after `part` ticks
+            st.rewind_noise(done_r * period + part)
+            self.tick += part
+            if event:
+                self._on_event(Event(event))
+            self._finish_reading(period - part)
 
     def _on_event(self, event: Event) -> None:
         if event == Event.DONE and self.target.phase == PHASE_CONFIG:
@@ -432,13 +515,6 @@ class Simulation:
         c0 = self._counts
         delta = ((counts[0] - c0[0]) + (counts[1] - c0[1]) + (counts[2] - c0[2])) * self._metres_per_count / 3.0
         self._counts = counts
-        rate = self._slip_rate
-        if rate > 0 and self.tick > self._slip_until_tick:
-            if self.rng_faults.random() < rate * abs(delta):
-                self._slip_until_tick = self.tick + round(SLIP_BURST_DURATION_S / self.dt_s)
-                self._event("slip_burst", "wheel-slip burst: odometry reads long")
-        if self.tick <= self._slip_until_tick:
-            delta *= SLIP_BURST_ODOMETRY_GAIN
         # Kidnap: the robot is moved without telling it.
         kid = self._kidnap_cfg
         if kid is not None and not self._kidnapped and self.tick * self.dt_s >= kid.at_time_s:
@@ -450,8 +526,7 @@ class Simulation:
         j = look.locate(s_true)
         z = self._z
         if self._draw_at >= len(self._draws):
-            self._draws = self._draw_ranger_noise()
-            self._draw_at = 0
+            self._draw_ranger_noise()
         draws = self._draws[self._draw_at]
         self._draw_at += 1
         expected0 = 0.0
@@ -461,6 +536,19 @@ class Simulation:
                 expected0 = e
             normal, u, spur01, drop01 = draws[i]
             z[i] = _measure(r, e, normal, u, spur01, drop01)
+        self._decide(delta, xl, expected0)
+
+    def _decide(self, delta: float, xl: list[float], expected0: float) -> None:
+        """One reading's odometry ``delta`` and ranges (``self._z``) through slip bursts, the
+        filter and the supervisor; record and check the outcomes (``xl``: the plant state)."""
+        rate = self._slip_rate
+        if rate > 0 and self.tick > self._slip_until_tick:
+            if self.rng_faults.random() < rate * abs(delta):
+                self._slip_until_tick = self.tick + round(SLIP_BURST_DURATION_S / self.dt_s)
+                self._event("slip_burst", "wheel-slip burst: odometry reads long")
+        if self.tick <= self._slip_until_tick:
+            delta *= SLIP_BURST_ODOMETRY_GAIN
+        z = self._z
         self._last_range = z[0]
         # Filter (or dead reckoning).
         self.dead_reckoning_s += delta
@@ -478,14 +566,16 @@ class Simulation:
             self._record(expected0, xl)
         self._check_outcomes(xl)
 
-    def _draw_ranger_noise(self) -> list:
+    def _draw_ranger_noise(self) -> None:
         """The rangers' random draws for the next RANGER_DRAW_BLOCK readings (from rng_ranger)."""
         k = len(self.rangers)
         rng = self.rng_ranger
         d = np.empty((RANGER_DRAW_BLOCK, k, 4))
         d[:, :, 0] = rng.standard_normal((RANGER_DRAW_BLOCK, k))
         d[:, :, 1:] = rng.random((RANGER_DRAW_BLOCK, k, 3))
-        return d.tolist()
+        self._draws_arr = d
+        self._draws = d.tolist()
+        self._draw_at = 0
 
     def _prob_in_window(self, lo: float, hi: float) -> float:
         if self.use_filter:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -256,3 +257,55 @@ def test_derived_columns_equal_the_direct_computation():
         assert c["s_true_map_m"][i] == float(sim.world.truth_to_map_s(s))
         assert c["heading_error_rad"][i] == math.hypot(c["phi_rad"][i], c["psi_rad"][i])
     assert c["phase"].dtype == np.int64 and c["ct_index"].dtype == np.int64
+
+
+SLIPPY = """
+schema_version: 1
+name: slippy
+route:
+  - {type: straight, length_m: 5.0, diameter_m: 0.30}
+  - {type: bend, angle_deg: 90, radius_d: 1.5, direction: left}
+  - {type: straight, length_m: 3.0}
+  - {type: tee, exit: run, branch_side: left}
+  - {type: straight, length_m: 3.0}
+  - {type: end, kind: cap}
+controller:
+  speed_m_per_s: 0.2
+scenario:
+  initial_phi_deg: 5
+  map_length_error_frac: 0.05
+  dropout_prob: 0.1
+  spurious_prob: 0.05
+  slip_burst_rate_per_m: 0.3
+"""
+
+
+def test_batched_reading_periods_give_the_same_run_as_one_by_one(monkeypatch):
+    """The fast path (reading periods run ahead in one compiled call, set back when the supervisor
+    acts) is exact: the same summary, time series, events and particle snapshots as period by
+    period, and as a run advanced in uneven chunks."""
+    import pipebot.core.simulate as sim_mod
+
+    plan = plan_loaded(load_mission_text(SLIPPY))
+
+    def run(batch, chunks=None):
+        monkeypatch.setattr(sim_mod, "BATCH_READINGS", batch)
+        sim = Simulation(plan, seed=5)
+        if chunks is None:
+            sim.run()
+        else:
+            while not sim.done:
+                sim.run(next(chunks))
+        return sim.result()
+
+    one = run(0)
+    fast = run(32)
+    chunked = run(32, itertools.cycle([0.7, 3.1, 0.05]))
+    assert one.summary["success"] and one.summary["configurations_passed"] == 2
+    assert any(e.kind == "slip_burst" for e in one.events)
+    for other in (fast, chunked):
+        assert strip_wall(other.summary) == strip_wall(one.summary)
+        for name in COLUMNS:
+            np.testing.assert_array_equal(other.columns[name], one.columns[name])
+        assert other.events == one.events
+        np.testing.assert_array_equal(other.particles_s_m, one.particles_s_m)
