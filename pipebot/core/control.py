@@ -411,6 +411,22 @@ def initial_controller_state() -> np.ndarray:
 # Per-tick kernel
 
 
+@njit(inline=True)
+def _pid(cp, dt, integ, dfilt, e_prev, err, v_ff):
+    """:func:`pid_update` on plain floats: returns (voltage, integrator, filtered derivative)."""
+    d = (cp[4] * dfilt + cp[3] * (err - e_prev)) / (cp[4] + dt)
+    vmax = cp[25]
+    raw = cp[1] * err + integ + d + v_ff
+    out = raw
+    if out > vmax:
+        out = vmax
+    if out < -vmax:
+        out = -vmax
+    if not ((raw > vmax and err > 0.0) or (raw < -vmax and err < 0.0)):
+        integ += cp[2] * err * dt
+    return out, integ, d
+
+
 @njit
 def pid_update(cp, cs, i, err, v_ff):
     """One wheel's PID: voltage [V] from the speed error ``err`` [rad/s] and feed-forward ``v_ff``.
@@ -419,23 +435,25 @@ def pid_update(cp, cs, i, err, v_ff):
     ``D = Kd s / (T_f s + 1)`` discretised by backward Euler; the integrator ``I += Ki e dt`` is
     frozen while the output is saturated in the direction of the error (anti-windup).
     """
-    dt = cp[0]
-    d = (cp[4] * cs[4 + i] + cp[3] * (err - cs[7 + i])) / (cp[4] + dt)
+    out, integ, d = _pid(cp, cp[0], cs[1 + i], cs[4 + i], cs[7 + i], err, v_ff)
+    cs[1 + i] = integ
     cs[4 + i] = d
     cs[7 + i] = err
-    vmax = cp[25]
-    raw = cp[1] * err + cs[1 + i] + d + v_ff
-    out = raw
-    if out > vmax:
-        out = vmax
-    if out < -vmax:
-        out = -vmax
-    if not ((raw > vmax and err > 0.0) or (raw < -vmax and err < 0.0)):
-        cs[1 + i] += cp[2] * err * dt
     return out
 
 
-@njit
+@njit(inline=True)
+def _lqr_force(cp, i, phi, w_phi, psi, w_psi):
+    """Wheel ``i``'s LQR force ``u_i = -K_i x`` (Eq. 4), clamped to +-U_max [N]."""
+    u = -(cp[6 + 4 * i] * phi + cp[7 + 4 * i] * w_phi + cp[8 + 4 * i] * psi + cp[9 + 4 * i] * w_psi)
+    if u > cp[19]:
+        u = cp[19]
+    if u < -cp[19]:
+        u = -cp[19]
+    return u
+
+
+@njit(refcount=False)
 def controller_tick(cp, x, cmd, cs, noise_phi, noise_psi, geo, volts):
     """Controller law for one PID tick: fills ``volts`` [V] for the three wheels.
 
@@ -444,6 +462,8 @@ def controller_tick(cp, x, cmd, cs, noise_phi, noise_psi, geo, volts):
     (:class:`Cmd`) and the controller state ``cs`` (:class:`Ctl`, updated in place). ``geo`` is the
     local geometry at the robot (:func:`~pipebot.core.dynamics.local_geometry`; the slope feeds the
     gravity feed-forward). Only same-module kernels are called, so numba's per-file cache is safe.
+    The wheel loops work on plain floats and write the state back once (the arithmetic is that
+    of :func:`pid_update`).
     """
     dt = cp[0]
     r = cp[30]
@@ -478,14 +498,15 @@ def controller_tick(cp, x, cmd, cs, noise_phi, noise_psi, geo, volts):
                 v_t = -v_t
     else:
         v_t = v_cmd
-    dv = v_t - cs[0]
-    lim = (cp[20] if abs(v_t) > abs(cs[0]) else cp[21]) * dt
+    v_ref = cs[0]
+    dv = v_t - v_ref
+    lim = (cp[20] if abs(v_t) > abs(v_ref) else cp[21]) * dt
     if dv > lim:
         dv = lim
     if dv < -lim:
         dv = -lim
-    cs[0] += dv
-    v_ref = cs[0]
+    v_ref += dv
+    cs[0] = v_ref
     # which law: phase 2 while a turning Phase2 command's error check is not complete
     law = 1
     if kind == 2 and cmd[5] > 0.0 and cs[15] == 0.0:
@@ -509,46 +530,69 @@ def controller_tick(cp, x, cmd, cs, noise_phi, noise_psi, geo, volts):
     f2v = cp[27] * r / (cp[29] * kt_g)
     if law == 1:
         # LQR (Eq. 4) on the measured angles and the reference model's rates, at the LQR rate
+        phi = x[2]
+        psi = x[4]
+        w_phi = cs[20]
+        w_psi = cs[21]
         if cs[13] <= 0.0:
             cs[13] = cp[5]
-            for i in range(3):
-                u = -(cp[6 + 4 * i] * x[2] + cp[7 + 4 * i] * cs[20] + cp[8 + 4 * i] * x[4]
-                      + cp[9 + 4 * i] * cs[21])
-                if u > cp[19]:
-                    u = cp[19]
-                if u < -cp[19]:
-                    u = -cp[19]
-                cs[10 + i] = u
+            u0 = _lqr_force(cp, 0, phi, w_phi, psi, w_psi)
+            u1 = _lqr_force(cp, 1, phi, w_phi, psi, w_psi)
+            u2 = _lqr_force(cp, 2, phi, w_phi, psi, w_psi)
+            cs[10] = u0
+            cs[11] = u1
+            cs[12] = u2
+        else:
+            u0 = cs[10]
+            u1 = cs[11]
+            u2 = cs[12]
         cs[13] -= 1.0
         cs[19] = 0.0
         # reference model: the rotation the LQR forces produce in the design model (Eqs. 2-3)
-        m_phi = 0.0
-        m_psi = 0.0
-        for i in range(3):
-            m_phi += _CPHI[i] * cs[10 + i]
-            m_psi += _CPSI[i] * cs[10 + i]
-        cs[20] += dt * (rho * m_phi - cp[38] * x[2] - cp[39] * cs[20]) / cp[36]
-        cs[21] += dt * (rho * m_psi - cp[38] * x[4] - cp[39] * cs[21]) / cp[37]
-        for i in range(3):
-            cphi = _CPHI[i]
-            cpsi = _CPSI[i]
-            w_ref = (v_ref + rho * (cphi * cs[20] + cpsi * cs[21])) / r
-            f_ff = cs[10 + i] + m_grav * cpsi / (1.5 * rho) + f_slope
-            v_ff = kt_g * w_ref + f2v * f_ff
-            volts[i] = pid_update(cp, cs, i, w_ref - x[6 + i], v_ff)
+        m_phi = 0.0 + _CPHI[0] * u0 + _CPHI[1] * u1 + _CPHI[2] * u2
+        m_psi = 0.0 + _CPSI[0] * u0 + _CPSI[1] * u1 + _CPSI[2] * u2
+        w_phi += dt * (rho * m_phi - cp[38] * phi - cp[39] * w_phi) / cp[36]
+        w_psi += dt * (rho * m_psi - cp[38] * psi - cp[39] * w_psi) / cp[37]
+        cs[20] = w_phi
+        cs[21] = w_psi
+        f0 = u0 + m_grav * _CPSI[0] / (1.5 * rho) + f_slope
+        f1 = u1 + m_grav * _CPSI[1] / (1.5 * rho) + f_slope
+        f2 = u2 + m_grav * _CPSI[2] / (1.5 * rho) + f_slope
+        w0 = (v_ref + rho * (_CPHI[0] * w_phi + _CPSI[0] * w_psi)) / r
+        w1 = (v_ref + rho * (_CPHI[1] * w_phi + _CPSI[1] * w_psi)) / r
+        w2 = (v_ref + rho * (_CPHI[2] * w_phi + _CPSI[2] * w_psi)) / r
     else:
         bphi = cmd[8]
         bpsi = cmd[9]
         rate = gphi * bphi + gpsi * bpsi
         cs[19] = rate
-        cs[14] += rate * dt
+        rot = cs[14] + rate * dt
+        cs[14] = rot
         ratio = 0.5 * cmd[7] / cmd[6] if cmd[10] != 0.0 else 0.0
-        for i in range(3):
-            cphi = _CPHI[i]
-            cpsi = _CPSI[i]
-            w_ref = v_ref * (1.0 + ratio * (cphi * bphi + cpsi * bpsi)) / r
-            f_ff = m_grav * cpsi / (1.5 * rho) + f_slope
-            v_ff = kt_g * w_ref + f2v * f_ff
-            volts[i] = pid_update(cp, cs, i, w_ref - x[6 + i], v_ff)
-        if cs[14] >= cmd[5]:
+        f0 = m_grav * _CPSI[0] / (1.5 * rho) + f_slope
+        f1 = m_grav * _CPSI[1] / (1.5 * rho) + f_slope
+        f2 = m_grav * _CPSI[2] / (1.5 * rho) + f_slope
+        w0 = v_ref * (1.0 + ratio * (_CPHI[0] * bphi + _CPSI[0] * bpsi)) / r
+        w1 = v_ref * (1.0 + ratio * (_CPHI[1] * bphi + _CPSI[1] * bpsi)) / r
+        w2 = v_ref * (1.0 + ratio * (_CPHI[2] * bphi + _CPSI[2] * bpsi)) / r
+        if rot >= cmd[5]:
             cs[15] = 1.0
+    # the three wheel-speed PIDs (Eq. 5 in rad/s plus the stabilizer's rotation; VVA in phase 2)
+    e0 = w0 - x[6]
+    e1 = w1 - x[7]
+    e2 = w2 - x[8]
+    v0, i0, d0 = _pid(cp, dt, cs[1], cs[4], cs[7], e0, kt_g * w0 + f2v * f0)
+    v1, i1, d1 = _pid(cp, dt, cs[2], cs[5], cs[8], e1, kt_g * w1 + f2v * f1)
+    v2, i2, d2 = _pid(cp, dt, cs[3], cs[6], cs[9], e2, kt_g * w2 + f2v * f2)
+    cs[1] = i0
+    cs[2] = i1
+    cs[3] = i2
+    cs[4] = d0
+    cs[5] = d1
+    cs[6] = d2
+    cs[7] = e0
+    cs[8] = e1
+    cs[9] = e2
+    volts[0] = v0
+    volts[1] = v1
+    volts[2] = v2

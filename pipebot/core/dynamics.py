@@ -63,16 +63,29 @@ try:  # numba is optional: the kernels are plain Python without it
     from numba import njit as _numba_njit
 
     HAVE_NUMBA = True
+    try:  # numba's (underscored) option to compile without its reference-counting runtime
+        from numba.core.cpu import CPUTargetOptions as _CPUTargetOptions
 
-    def njit(fn=None, *, inline: bool = False):
-        """Compile ``fn`` with numba (cached on disk; ``inline``: inlined into its callers)."""
+        _NRT_OPTION = hasattr(_CPUTargetOptions, "_nrt")
+    except ImportError:  # pragma: no cover - another numba layout: keep the runtime
+        _NRT_OPTION = False
+
+    def njit(fn=None, *, inline: bool = False, refcount: bool = True):
+        """Compile ``fn`` with numba (cached on disk; ``inline``: inlined into its callers).
+
+        ``refcount=False`` compiles without numba's reference-counting runtime (NRT): for a kernel
+        that only reads and writes the arrays it is given (no allocation, no array returned) it
+        drops the atomic incref/decref calls numba otherwise makes on each array argument and view.
+        """
         opts = {"cache": True, "error_model": "numpy", "inline": "always" if inline else "never"}
+        if not refcount and _NRT_OPTION:
+            opts["_nrt"] = False
         return _numba_njit(**opts)(fn) if fn is not None else _numba_njit(**opts)
 
 except ImportError:  # pragma: no cover - exercised only without numba
     HAVE_NUMBA = False
 
-    def njit(fn=None, *, inline: bool = False):
+    def njit(fn=None, *, inline: bool = False, refcount: bool = True):
         """No numba: run ``fn`` as plain Python."""
         return fn if fn is not None else (lambda f: f)
 
@@ -276,6 +289,15 @@ def route_tables(route) -> RouteTables:
 # ----------------------------------------------------------------------------------------------
 # Compiled kernels (plain floats and arrays only)
 
+#
+# How the step is organised for speed (the equations are those above, evaluated in the same order
+# of floating-point operations, so the results are bit-identical to a plain evaluation):
+# everything that is constant over one step (the geometry and its trigonometry, the wheels' moment
+# arms, the drag's area factor, the rolling/slipping mode's 3x3 mass matrix and its cofactors) is
+# computed once per step; the RK4 stages work on plain floats (tuples), not on arrays; the first
+# stage reuses the accelerations of the traction check; the accelerations of rolling wheels, which
+# are overwritten by the rolling constraint at the end of the step, are not integrated.
+
 
 @njit(inline=True)
 def find_segment(tab, s, hint):
@@ -294,32 +316,57 @@ def find_segment(tab, s, hint):
 
 
 @njit(inline=True)
-def local_geometry(tab, k, s, out):
-    """Pipe geometry at ``s`` in segment ``k``: out = [kappa, b_phi, b_psi, n_l, n_u, D, flow,
-    sin(alpha), cos(alpha)]."""
-    row = tab[k]
-    sig = s - row[0]
-    length = row[1]
+def _diameter(tab, k, s):
+    """Pipe diameter at ``s`` in segment ``k`` (linear taper; ``s`` clamped to the segment)."""
+    sig = s - tab[k, 0]
+    length = tab[k, 1]
     if sig < 0.0:
         sig = 0.0
     if sig > length:
         sig = length
-    kap = row[2]
     frac = sig / length if length > 0.0 else 0.0
-    tz = math.cos(kap * sig) * row[10] + math.sin(kap * sig) * row[11]
+    return tab[k, 7] + (tab[k, 8] - tab[k, 7]) * frac
+
+
+@njit(inline=True)
+def _geometry(tab, k, s):
+    """:func:`local_geometry` as a tuple (kappa, b_phi, b_psi, n_l, n_u, D, flow, sin, cos)."""
+    sig = s - tab[k, 0]
+    length = tab[k, 1]
+    if sig < 0.0:
+        sig = 0.0
+    if sig > length:
+        sig = length
+    kap = tab[k, 2]
+    frac = sig / length if length > 0.0 else 0.0
+    ks = kap * sig
+    if ks == 0.0:
+        # straight (or the arc's start): cos(0) = 1 and sin(+-0) = +-0 exactly, without libm
+        tz = tab[k, 10] + ks * tab[k, 11]
+    else:
+        tz = math.cos(ks) * tab[k, 10] + math.sin(ks) * tab[k, 11]
     if tz > 1.0:
         tz = 1.0
     if tz < -1.0:
         tz = -1.0
-    out[0] = kap
-    out[1] = row[3]
-    out[2] = row[4]
-    out[3] = row[5]
-    out[4] = row[6]
-    out[5] = row[7] + (row[8] - row[7]) * frac
-    out[6] = row[9]
-    out[7] = tz
-    out[8] = math.sqrt(1.0 - tz * tz)
+    return (kap, tab[k, 3], tab[k, 4], tab[k, 5], tab[k, 6], tab[k, 7] + (tab[k, 8] - tab[k, 7]) * frac,
+            tab[k, 9], tz, math.sqrt(1.0 - tz * tz))
+
+
+@njit(inline=True)
+def local_geometry(tab, k, s, out):
+    """Pipe geometry at ``s`` in segment ``k``: out = [kappa, b_phi, b_psi, n_l, n_u, D, flow,
+    sin(alpha), cos(alpha)]."""
+    g = _geometry(tab, k, s)
+    out[0] = g[0]
+    out[1] = g[1]
+    out[2] = g[2]
+    out[3] = g[3]
+    out[4] = g[4]
+    out[5] = g[5]
+    out[6] = g[6]
+    out[7] = g[7]
+    out[8] = g[8]
 
 
 @njit(inline=True)
@@ -387,135 +434,259 @@ def end_clearance(phi, psi, kappa, n_l, n_u, r_pipe, half_len, hub_r):
 
 
 @njit(inline=True)
-def _accelerations(p, geo, y, volts, mode, fslip, out):
-    """Solve the body equations for ``du/dt``: out[0:3] = accelerations, out[3:6] = wheel torques.
+def _jammed(phi, psi, kappa, n_l, n_u, r_pipe, half_len, hub_r):
+    """True when the body meets the wall (:func:`end_clearance` < 0) or tilts past 1.4 rad.
 
-    ``(M_b + J/R^2 sum_rolling a_i a_i^T) du/dt = sum_rolling a_i tau_i / R + sum_slipping a_i F_i + Q``
-    with the symmetric 3x3 system solved by Cramer's rule.
+    The exact clearance is only evaluated when a cheap bound cannot rule a contact out: for
+    ``|phi|, |psi| <= 0.5`` (where ``|tan a| <= 1.093 |a|``) each end lies within
+    ``1.1 l (|phi| + |psi|)`` of the pipe's tangent line, whose point there is within
+    ``kappa l^2 / 2`` of the centreline, so the clearance is at least
+    ``r - r_hub - l (1.1 (|phi| + |psi|) + kappa l / 2)``; a margin of 1e-9 m covers rounding
+    (very gentle arcs, 1e-12 < kappa < 1e-3, always take the exact path).
     """
-    v = y[1]
-    phi = y[2]
-    wphi = y[3]
-    psi = y[4]
-    wpsi = y[5]
-    r = p[4]
-    kap = geo[0]
-    rho = 0.5 * geo[5]
-    rel = v - geo[6]
+    aphi = abs(phi)
+    apsi = abs(psi)
+    if aphi > 1.4 or apsi > 1.4:
+        return True
+    if (aphi <= 0.5 and apsi <= 0.5 and (kappa <= 1e-12 or kappa >= 1e-3)
+            and r_pipe - hub_r - half_len * (1.1 * (aphi + apsi) + 0.5 * max(kappa, 0.0) * half_len)
+            > 1e-9):
+        return False
+    return end_clearance(phi, psi, kappa, n_l, n_u, r_pipe, half_len, hub_r) < 0.0
+
+
+@njit(inline=True)
+def _body_constants(p, geo):
+    """What the body equations hold constant over a step, from the parameters and the geometry.
+
+    (kappa, b_phi, b_psi, u_f, rho, 1/2 rho_w C_d A, (1 - A/A_pipe)^2, -m g sin(alpha),
+    m g cos(alpha) e, k_t, c_t, R, J/R^2, k_t G, eta G k_t (motor torque per volt x R_a), R_a,
+    b G^2, J, P_hotel). ``geo`` is indexable like :func:`local_geometry`'s output.
+    """
     ratio = p[13] / (0.7853981633974483 * geo[5] * geo[5])
     if ratio > 0.9:
         ratio = 0.9
-    drag = 0.5 * p[14] * p[12] * abs(rel) * rel / ((1.0 - ratio) * (1.0 - ratio))
     mg = p[0] * p[15]
-    b0 = -mg * geo[7] - drag
-    b1 = -p[8] * phi - p[9] * (wphi - kap * v * geo[1])
-    b2 = -p[8] * psi - p[9] * (wpsi - kap * v * geo[2]) - mg * geo[8] * p[7]
-    m00 = p[0]
-    m11 = p[1]
-    m22 = p[2]
+    r = p[4]
+    kt_g = p[17] * p[19]
+    return (geo[0], geo[1], geo[2], geo[6], 0.5 * geo[5], 0.5 * p[14] * p[12],
+            (1.0 - ratio) * (1.0 - ratio), -mg * geo[7], mg * geo[8] * p[7], p[8], p[9], r,
+            p[3] / (r * r), kt_g, p[20] * kt_g, p[18], p[21], p[3], p[22])
+
+
+@njit(inline=True)
+def _mass_cofactors(m_b, i_phi, i_psi, jr, arms, roll):
+    """Cofactors and inverse determinant of ``M_b + J/R^2 sum_rolling a_i a_i^T`` (symmetric 3x3).
+
+    ``arms`` = (rho c_phi,1..3, rho c_psi,1..3); ``roll[i]``: wheel i rolls. Returns
+    (c00, c01, c02, c11, c12, c22, 1/det).
+    """
+    m00 = m_b
+    m11 = i_phi
+    m22 = i_psi
     m01 = 0.0
     m02 = 0.0
     m12 = 0.0
-    jr = p[3] / (r * r)
-    kt_g = p[17] * p[19]
     for i in range(3):
-        a1 = rho * _CPHI[i]
-        a2 = rho * _CPSI[i]
-        if mode[i] == 0.0:
-            w = (v + a1 * wphi + a2 * wpsi) / r
-        else:
-            w = y[6 + i]
-        tau = p[20] * kt_g * (volts[i] - kt_g * w) / p[18] - p[21] * w
-        out[3 + i] = tau
-        if mode[i] == 0.0:
-            f = tau / r
+        if roll[i]:
+            a1 = arms[i]
+            a2 = arms[3 + i]
             m00 += jr
             m01 += jr * a1
             m02 += jr * a2
             m11 += jr * a1 * a1
             m12 += jr * a1 * a2
             m22 += jr * a2 * a2
-        else:
-            f = fslip[i]
-        b0 += f
-        b1 += a1 * f
-        b2 += a2 * f
     c00 = m11 * m22 - m12 * m12
     c01 = m12 * m02 - m01 * m22
     c02 = m01 * m12 - m11 * m02
     c11 = m00 * m22 - m02 * m02
     c12 = m02 * m01 - m00 * m12
     c22 = m00 * m11 - m01 * m01
-    inv = 1.0 / (m00 * c00 + m01 * c01 + m02 * c02)
-    out[0] = (c00 * b0 + c01 * b1 + c02 * b2) * inv
-    out[1] = (c01 * b0 + c11 * b1 + c12 * b2) * inv
-    out[2] = (c02 * b0 + c12 * b1 + c22 * b2) * inv
+    return c00, c01, c02, c11, c12, c22, 1.0 / (m00 * c00 + m01 * c01 + m02 * c02)
 
 
 @njit(inline=True)
+def _wheel(rolling, a1, a2, v, wphi, wpsi, w_slip, volt, fslip, q):
+    """One wheel in :func:`_solve`: (speed, V - k_t G w, shaft torque, axial force on the body)."""
+    r = q[11]
+    w = (v + a1 * wphi + a2 * wpsi) / r if rolling else w_slip
+    bal = volt - q[13] * w
+    tau = q[14] * bal / q[15] - q[16] * w
+    return w, bal, tau, (tau / r if rolling else fslip)
+
+
+@njit(inline=True)
+def _solve(q, minv, arms, roll, fslip, volts, v, phi, wphi, psi, wpsi, w_slip):
+    """Body accelerations (Eqs. 1-3 with the rolling wheels eliminated) at one state.
+
+    ``q``: :func:`_body_constants`; ``minv``: :func:`_mass_cofactors` for the mode ``roll``;
+    ``fslip``: friction force of each slipping wheel [N]; ``volts``: the held voltages; ``w_slip``:
+    the wheel speeds (read for slipping wheels only); all 3-tuples. Returns (dv/dt, dw_phi/dt,
+    dw_psi/dt, dphi/dt, dpsi/dt, w, V - k_t G w, tau) with the last three per wheel (3-tuples):
+    each wheel's speed (``a_i . u / R`` when rolling), armature voltage balance and shaft torque.
+    """
+    c00, c01, c02, c11, c12, c22, inv = minv
+    rel = v - q[3]
+    drag = q[5] * abs(rel) * rel / q[6]
+    b0 = q[7] - drag
+    dphi = wphi - q[0] * v * q[1]
+    dpsi = wpsi - q[0] * v * q[2]
+    b1 = -q[9] * phi - q[10] * dphi
+    b2 = -q[9] * psi - q[10] * dpsi - q[8]
+    w0, bal0, tau0, f = _wheel(roll[0], arms[0], arms[3], v, wphi, wpsi, w_slip[0], volts[0], fslip[0], q)
+    b0 += f
+    b1 += arms[0] * f
+    b2 += arms[3] * f
+    w1, bal1, tau1, f = _wheel(roll[1], arms[1], arms[4], v, wphi, wpsi, w_slip[1], volts[1], fslip[1], q)
+    b0 += f
+    b1 += arms[1] * f
+    b2 += arms[4] * f
+    w2, bal2, tau2, f = _wheel(roll[2], arms[2], arms[5], v, wphi, wpsi, w_slip[2], volts[2], fslip[2], q)
+    b0 += f
+    b1 += arms[2] * f
+    b2 += arms[5] * f
+    return ((c00 * b0 + c01 * b1 + c02 * b2) * inv, (c01 * b0 + c11 * b1 + c12 * b2) * inv,
+            (c02 * b0 + c12 * b1 + c22 * b2) * inv, dphi, dpsi, (w0, w1, w2), (bal0, bal1, bal2),
+            (tau0, tau1, tau2))
+
+
+@njit(inline=True)
+def _wheel_rates(rolling, a1, a2, sol, tau, fslip, q, full):
+    """d(wheel speed)/dt of one wheel (rolling: the constraint's, computed only with ``full``)."""
+    if rolling:
+        return (sol[0] + a1 * sol[1] + a2 * sol[2]) / q[11] if full else 0.0
+    return (tau - q[11] * fslip) / q[17]
+
+
+@njit(inline=True)
+def _power(p_hotel, volts, bal, r_a):
+    """Battery power: hotel load plus each motor's electrical power V i when positive."""
+    power = p_hotel
+    for i in range(3):
+        pw = volts[i] * (bal[i] / r_a)
+        if pw > 0.0:
+            power += pw
+    return power
+
+
+@njit(inline=True)
+def _rates(q, arms, roll, fslip, volts, v, sol, full):
+    """Time derivative of the continuous state (order of :class:`X`, 13 floats) from :func:`_solve`.
+
+    ``full`` False leaves the rolling wheels' accelerations at 0: the step overwrites those
+    wheels' speeds with the rolling constraint, so they are not integrated.
+    """
+    w = sol[5]
+    tau = sol[7]
+    return (v, sol[0], sol[3], sol[1], sol[4], sol[2],
+            _wheel_rates(roll[0], arms[0], arms[3], sol, tau[0], fslip[0], q, full),
+            _wheel_rates(roll[1], arms[1], arms[4], sol, tau[1], fslip[1], q, full),
+            _wheel_rates(roll[2], arms[2], arms[5], sol, tau[2], fslip[2], q, full),
+            w[0], w[1], w[2], _power(q[18], volts, sol[6], q[15]))
+
+
+@njit(inline=True)
+def _arms(rho):
+    """Moment arms (rho c_phi,1..3, rho c_psi,1..3) of the wheels (Eqs. 2-3)."""
+    return (rho * _CPHI[0], rho * _CPHI[1], rho * _CPHI[2], rho * _CPSI[0], rho * _CPSI[1],
+            rho * _CPSI[2])
+
+
+@njit
 def plant_derivative(p, geo, y, volts, mode, fslip, dy, work):
     """Time derivative ``dy`` of the continuous plant state ``y`` = ``x[:13]`` (order of :class:`X`).
 
     ``geo`` is the local geometry from :func:`local_geometry`; ``mode[i]`` is 0 for a rolling
-    wheel, 1 for a slipping one with friction force ``fslip[i]`` [N]; ``work`` is scratch (>= 6).
+    wheel, 1 for a slipping one with friction force ``fslip[i]`` [N]; ``work`` is unused (kept for
+    the signature). :func:`plant_step` evaluates the same expressions on plain floats.
     """
-    _accelerations(p, geo, y, volts, mode, fslip, work)
-    rho = 0.5 * geo[5]
-    v = y[1]
-    r = p[4]
-    dy[0] = v
-    dy[1] = work[0]
-    dy[2] = y[3] - geo[0] * v * geo[1]
-    dy[3] = work[1]
-    dy[4] = y[5] - geo[0] * v * geo[2]
-    dy[5] = work[2]
-    power = p[22]
-    for i in range(3):
-        a1 = rho * _CPHI[i]
-        a2 = rho * _CPSI[i]
-        if mode[i] == 0.0:
-            w = (v + a1 * y[3] + a2 * y[5]) / r
-            dy[6 + i] = (work[0] + a1 * work[1] + a2 * work[2]) / r
-        else:
-            w = y[6 + i]
-            dy[6 + i] = (work[3 + i] - r * fslip[i]) / p[3]
-        dy[9 + i] = w
-        cur = (volts[i] - p[17] * p[19] * w) / p[18]
-        pw = volts[i] * cur
-        if pw > 0.0:
-            power += pw
-    dy[12] = power
+    q = _body_constants(p, geo)
+    arms = _arms(q[4])
+    roll = (mode[0] == 0.0, mode[1] == 0.0, mode[2] == 0.0)
+    fs = (fslip[0], fslip[1], fslip[2])
+    vt = (volts[0], volts[1], volts[2])
+    minv = _mass_cofactors(p[0], p[1], p[2], q[12], arms, roll)
+    sol = _solve(q, minv, arms, roll, fs, vt, y[1], y[2], y[3], y[4], y[5], (y[6], y[7], y[8]))
+    d = _rates(q, arms, roll, fs, vt, y[1], sol, True)
+    for j in range(13):
+        dy[j] = d[j]
 
 
 @njit(inline=True)
+def _axial_force(rolling, a1, a2, sol, tau, fslip, q):
+    """Axial contact force of one wheel [N]: a rolling wheel's constraint force, or ``fslip``."""
+    if rolling:
+        wdot = (sol[0] + a1 * sol[1] + a2 * sol[2]) / q[11]
+        return (tau - q[17] * wdot) / q[11]
+    return fslip
+
+
+@njit
 def contact_forces(p, geo, y, volts, mode, fslip, forces, work):
-    """Axial contact forces F_i [N] in mode ``mode`` (a rolling wheel's is its constraint force)."""
-    _accelerations(p, geo, y, volts, mode, fslip, work)
-    rho = 0.5 * geo[5]
-    r = p[4]
+    """Axial contact forces F_i [N] in mode ``mode`` (a rolling wheel's is its constraint force).
+
+    Arguments as :func:`plant_derivative`.
+    """
+    q = _body_constants(p, geo)
+    arms = _arms(q[4])
+    roll = (mode[0] == 0.0, mode[1] == 0.0, mode[2] == 0.0)
+    fs = (fslip[0], fslip[1], fslip[2])
+    minv = _mass_cofactors(p[0], p[1], p[2], q[12], arms, roll)
+    sol = _solve(q, minv, arms, roll, fs, (volts[0], volts[1], volts[2]), y[1], y[2], y[3], y[4],
+                 y[5], (y[6], y[7], y[8]))
+    tau = sol[7]
     for i in range(3):
-        if mode[i] == 0.0:
-            wdot = (work[0] + rho * _CPHI[i] * work[1] + rho * _CPSI[i] * work[2]) / r
-            forces[i] = (work[3 + i] - p[3] * wdot) / r
-        else:
-            forces[i] = fslip[i]
+        forces[i] = _axial_force(roll[i], arms[i], arms[3 + i], sol, tau[i], fs[i], q)
 
 
 @njit(inline=True)
+def _normal_force(p, cos_alpha, i):
+    """Normal force of wheel ``i`` in contact [N]: spring preload plus the weight's share (>= 0)."""
+    n = p[10] + (2.0 / 3.0) * p[0] * p[15] * cos_alpha * _CPSI[i]
+    if n < 0.0:
+        n = 0.0
+    return n
+
+
+@njit
 def normal_forces(p, geo, contact, out):
     """Wheel normal forces N_i [N]: spring preload plus the weight's share, 0 without contact."""
     for i in range(3):
-        n = p[10] + (2.0 / 3.0) * p[0] * p[15] * geo[8] * _CPSI[i]
-        if n < 0.0:
-            n = 0.0
-        out[i] = n * contact[i]
+        out[i] = _normal_force(p, geo[8], i) * contact[i]
+
+
+@njit(inline=True)
+def _most_excessive(q, arms, roll, sol, lims):
+    """The rolling wheel whose constraint force exceeds its traction limit ``lims[i]`` the most.
+
+    Returns (index or -1, its force [N]). A wheel without normal force cannot roll.
+    """
+    tau = sol[7]
+    worst = -1
+    excess = 1.0
+    f_worst = 0.0
+    for i in range(3):
+        if roll[i]:
+            f = _axial_force(True, arms[i], arms[3 + i], sol, tau[i], 0.0, q)
+            lim = lims[i]
+            if lim > 0.0:
+                # |f| / lim > 1 exactly when |f| > lim: divide only for a wheel over its limit
+                e = abs(f) / lim if abs(f) > lim else 0.0
+            else:
+                e = 1e9
+            if e > excess:
+                excess = e
+                worst = i
+                f_worst = f
+    return worst, f_worst
 
 
 #: shape of the scratch array of :func:`plant_step`
 WORK_SHAPE = (13, 16)
 
 
-@njit
+@njit(refcount=False)
 def plant_step(p, tab, x, volts, dt, work):
     """Advance the plant state ``x`` (:class:`X`) in place by one fixed step ``dt`` [s].
 
@@ -523,94 +694,100 @@ def plant_step(p, tab, x, volts, dt, work):
     mode is decided at the start of the step: a slipping wheel keeps slipping until its slip
     velocity changes sign; a rolling wheel whose constraint force would exceed mu N_i slips
     (largest excess first); a wheel over a branch opening spins free. The pipe geometry is that at
-    the start of the step. Classical RK4; then the jam check. ``work``: scratch, shape WORK_SHAPE.
+    the start of the step. Classical RK4; then the jam check. ``work`` (shape WORK_SHAPE) is not
+    used: the step keeps its intermediate values in plain floats (the argument stays for callers).
     """
-    y = work[0]
-    k1 = work[1]
-    k2 = work[2]
-    k3 = work[3]
-    k4 = work[4]
-    yt = work[5]
-    geo = work[6]
-    mode = work[7]
-    fslip = work[8]
-    nrm = work[9]
-    contact = work[10]
-    forces = work[11]
-    scratch = work[12]
     r = p[4]
-    k = find_segment(tab, x[0], x[16])
+    s = x[0]
+    k = find_segment(tab, s, x[16])
     x[16] = k
-    local_geometry(tab, k, x[0], geo)
-    rho = 0.5 * geo[5]
-    lost = 0
-    for i in range(3):
-        contact[i] = wheel_contact(tab, k, x[0], rho, i)
-        if contact[i] == 0.0:
-            lost += 1 << i
-    x[18] = lost
-    normal_forces(p, geo, contact, nrm)
-    for j in range(13):
-        y[j] = x[j]
-    for i in range(3):
-        if contact[i] == 0.0:
-            mode[i] = 1.0
-            fslip[i] = 0.0
-        elif x[13 + i] != 0.0:
-            mode[i] = 1.0
-            fslip[i] = x[13 + i] * p[11] * nrm[i]
-        else:
-            mode[i] = 0.0
-            fslip[i] = 0.0
+    geo = _geometry(tab, k, s)
+    q = _body_constants(p, geo)
+    rho = q[4]
+    arms = _arms(rho)
+    c0 = wheel_contact(tab, k, s, rho, 0)
+    c1 = wheel_contact(tab, k, s, rho, 1)
+    c2 = wheel_contact(tab, k, s, rho, 2)
+    x[18] = (0 if c0 != 0.0 else 1) + (0 if c1 != 0.0 else 2) + (0 if c2 != 0.0 else 4)
+    contact = (c0, c1, c2)
+    nrm = (_normal_force(p, geo[8], 0) * c0, _normal_force(p, geo[8], 1) * c1,
+           _normal_force(p, geo[8], 2) * c2)
+    mu = p[11]
+    lims = (mu * nrm[0], mu * nrm[1], mu * nrm[2])
+    slip = (x[13], x[14], x[15])
+    roll = (c0 != 0.0 and slip[0] == 0.0, c1 != 0.0 and slip[1] == 0.0, c2 != 0.0 and slip[2] == 0.0)
+    fs = (slip[0] * mu * nrm[0] if c0 != 0.0 else 0.0, slip[1] * mu * nrm[1] if c1 != 0.0 else 0.0,
+          slip[2] * mu * nrm[2] if c2 != 0.0 else 0.0)
+    v = x[1]
+    phi = x[2]
+    wphi = x[3]
+    psi = x[4]
+    wpsi = x[5]
+    ws = (x[6], x[7], x[8])
+    vt = (volts[0], volts[1], volts[2])
+    # traction: rolling wheels whose constraint force exceeds mu N_i slip, largest excess first
+    minv = _mass_cofactors(p[0], p[1], p[2], q[12], arms, roll)
+    sol = _solve(q, minv, arms, roll, fs, vt, v, phi, wphi, psi, wpsi, ws)
     for _ in range(3):
-        contact_forces(p, geo, y, volts, mode, fslip, forces, scratch)
-        worst = -1
-        excess = 1.0
-        for i in range(3):
-            if mode[i] == 0.0:
-                lim = p[11] * nrm[i]
-                e = abs(forces[i]) / lim if lim > 0.0 else 1e9
-                if e > excess:
-                    excess = e
-                    worst = i
+        worst, f_worst = _most_excessive(q, arms, roll, sol, lims)
         if worst < 0:
             break
-        mode[worst] = 1.0
-        fslip[worst] = p[11] * nrm[worst] * (1.0 if forces[worst] > 0.0 else -1.0)
-        a1 = rho * _CPHI[worst]
-        a2 = rho * _CPSI[worst]
-        y[6 + worst] = (y[1] + a1 * y[3] + a2 * y[5]) / r
-    plant_derivative(p, geo, y, volts, mode, fslip, k1, scratch)
+        f_new = lims[worst] * (1.0 if f_worst > 0.0 else -1.0)
+        w_new = (v + arms[worst] * wphi + arms[3 + worst] * wpsi) / r
+        if worst == 0:
+            roll = (False, roll[1], roll[2])
+            fs = (f_new, fs[1], fs[2])
+            ws = (w_new, ws[1], ws[2])
+        elif worst == 1:
+            roll = (roll[0], False, roll[2])
+            fs = (fs[0], f_new, fs[2])
+            ws = (ws[0], w_new, ws[2])
+        else:
+            roll = (roll[0], roll[1], False)
+            fs = (fs[0], fs[1], f_new)
+            ws = (ws[0], ws[1], w_new)
+        minv = _mass_cofactors(p[0], p[1], p[2], q[12], arms, roll)
+        sol = _solve(q, minv, arms, roll, fs, vt, v, phi, wphi, psi, wpsi, ws)
+    # classical RK4; the first stage is the traction check's solution at the step's start
+    h2 = 0.5 * dt
+    k1 = _rates(q, arms, roll, fs, vt, v, sol, False)
+    v2 = v + h2 * k1[1]
+    sol = _solve(q, minv, arms, roll, fs, vt, v2, phi + h2 * k1[2], wphi + h2 * k1[3],
+                 psi + h2 * k1[4], wpsi + h2 * k1[5],
+                 (ws[0] + h2 * k1[6], ws[1] + h2 * k1[7], ws[2] + h2 * k1[8]))
+    k2 = _rates(q, arms, roll, fs, vt, v2, sol, False)
+    v3 = v + h2 * k2[1]
+    sol = _solve(q, minv, arms, roll, fs, vt, v3, phi + h2 * k2[2], wphi + h2 * k2[3],
+                 psi + h2 * k2[4], wpsi + h2 * k2[5],
+                 (ws[0] + h2 * k2[6], ws[1] + h2 * k2[7], ws[2] + h2 * k2[8]))
+    k3 = _rates(q, arms, roll, fs, vt, v3, sol, False)
+    v4 = v + dt * k3[1]
+    sol = _solve(q, minv, arms, roll, fs, vt, v4, phi + dt * k3[2], wphi + dt * k3[3],
+                 psi + dt * k3[4], wpsi + dt * k3[5],
+                 (ws[0] + dt * k3[6], ws[1] + dt * k3[7], ws[2] + dt * k3[8]))
+    k4 = _rates(q, arms, roll, fs, vt, v4, sol, False)
+    y = (s, v, phi, wphi, psi, wpsi, ws[0], ws[1], ws[2], x[9], x[10], x[11], x[12])
+    h6 = dt / 6.0
     for j in range(13):
-        yt[j] = y[j] + 0.5 * dt * k1[j]
-    plant_derivative(p, geo, yt, volts, mode, fslip, k2, scratch)
-    for j in range(13):
-        yt[j] = y[j] + 0.5 * dt * k2[j]
-    plant_derivative(p, geo, yt, volts, mode, fslip, k3, scratch)
-    for j in range(13):
-        yt[j] = y[j] + dt * k3[j]
-    plant_derivative(p, geo, yt, volts, mode, fslip, k4, scratch)
-    for j in range(13):
-        x[j] = y[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        x[j] = y[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     for i in range(3):
-        a1 = rho * _CPHI[i]
-        a2 = rho * _CPSI[i]
-        roll = (x[1] + a1 * x[3] + a2 * x[5]) / r
-        if mode[i] == 0.0:
-            x[6 + i] = roll
+        a1 = arms[i]
+        a2 = arms[3 + i]
+        rolled = (x[1] + a1 * x[3] + a2 * x[5]) / r
+        if roll[i]:
+            x[6 + i] = rolled
             x[13 + i] = 0.0
         else:
-            sig1 = x[6 + i] - roll
+            sig1 = x[6 + i] - rolled
             if contact[i] == 0.0:
                 x[13 + i] = 0.0 if abs(sig1) < 1e-9 else (1.0 if sig1 > 0.0 else -1.0)
-            elif fslip[i] * sig1 <= 0.0:
-                x[6 + i] = roll  # the slip velocity crossed zero: rolling again
+            elif fs[i] * sig1 <= 0.0:
+                x[6 + i] = rolled  # the slip velocity crossed zero: rolling again
                 x[13 + i] = 0.0
             else:
-                x[13 + i] = 1.0 if fslip[i] > 0.0 else -1.0
-    k = find_segment(tab, x[0], x[16])
+                x[13 + i] = 1.0 if fs[i] > 0.0 else -1.0
+    s = x[0]
+    k = find_segment(tab, s, k)
     x[16] = k
-    local_geometry(tab, k, x[0], geo)
-    clear = end_clearance(x[2], x[4], geo[0], geo[3], geo[4], 0.5 * geo[5], p[6], p[5])
-    if clear < 0.0 or abs(x[2]) > 1.4 or abs(x[4]) > 1.4:
+    if _jammed(x[2], x[4], tab[k, 2], tab[k, 5], tab[k, 6], 0.5 * _diameter(tab, k, s), p[6], p[5]):
         x[17] = 1.0

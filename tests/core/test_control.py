@@ -146,3 +146,33 @@ def test_controller_rates_must_divide():
     d = ctl.design_lqr(Robot(), c.lqr, D14)
     cp = ctl.controller_params(Robot(), c, d, route_length_m=3.0)
     assert cp[ctl.C.N_LQR] == 2 and cp[ctl.C.DT] == pytest.approx(0.005)
+
+
+def test_controller_tick_runs_the_pid_on_the_vva_speeds_in_phase_2():
+    """In phase 2 each wheel's voltage is pid_update on the VVA speed v_ref (1 + (r/R_b) cos beta_i)
+    / R with the back-EMF and gravity feed-forward (level pipe, perfect gyro)."""
+    robot = Robot()
+    controller = Controller()
+    design = ctl.design_lqr(robot, controller.lqr, D14)
+    cp = ctl.controller_params(robot, controller, design, route_length_m=10.0)
+    cmd = ctl.Phase2(90.0, 1.5 * D14, "left", D14, 0.2).as_array()
+    cs = ctl.initial_controller_state()
+    cs[ctl.Ctl.V_REF] = 0.2
+    cs[ctl.Ctl.I1:ctl.Ctl.I3 + 1] = [0.5, -0.2, 0.1]  # integrators
+    x = np.zeros(19)
+    x[6:9] = [5.0, 3.0, 7.0]  # wheel speeds [rad/s]
+    geo = np.array([0.0, 0.0, 0.0, 0.0, 0.0, D14, 0.0, 0.0, 1.0])  # level: sin 0, cos 1
+    volts = np.zeros(3)
+    ref_cs = cs.copy()
+    ctl.controller_tick(cp, x, cmd, cs, 0.0, 0.0, geo, volts)
+    assert cs[ctl.Ctl.PHASE] == 2.0
+    m = robot.motor
+    kt_g = m.torque_constant_nm_per_a * m.gear_ratio
+    f2v = m.resistance_ohm * robot.wheel_radius_m / (m.gear_efficiency * kt_g)
+    w_ref = 0.2 * ctl.vva_speed_ratios(1.5 * D14, D14, "left") / robot.wheel_radius_m
+    m_grav = robot.mass_kg * 9.80665 * robot.com_offset_m
+    for i in range(3):
+        f_ff = m_grav * ctl.C_PSI[i] / (1.5 * D14 / 2)
+        v = ctl.pid_update(cp, ref_cs, i, w_ref[i] - x[6 + i], kt_g * w_ref[i] + f2v * f_ff)
+        assert volts[i] == pytest.approx(v, rel=1e-12, abs=1e-12)
+    np.testing.assert_allclose(cs[ctl.Ctl.I1:ctl.Ctl.E3 + 1], ref_cs[ctl.Ctl.I1:ctl.Ctl.E3 + 1], rtol=1e-12)

@@ -209,3 +209,76 @@ def test_robot_preset_is_self_consistent():
         assert robot.hub_radius_m + robot.arm_length_m * math.cos(theta) + robot.wheel_radius_m == pytest.approx(d / 2)
     with pytest.raises(ValueError, match="cannot reach"):
         Robot(arm_length_m=0.1)
+
+
+def _rk4_reference(p, tab, x, volts, dt, mode, fslip):
+    """Classical RK4 of :func:`plant_derivative` over one step, geometry and mode held."""
+    geo = np.zeros(9)
+    dyn.local_geometry(tab, dyn.find_segment(tab, x[0], 0), x[0], geo)
+
+    def f(y):
+        dy = np.zeros(13)
+        dyn.plant_derivative(p, geo, y, volts, mode, fslip, dy, np.zeros(16))
+        return dy
+
+    y = x[:13].copy()
+    k1 = f(y)
+    k2 = f(y + 0.5 * dt * k1)
+    k3 = f(y + 0.5 * dt * k2)
+    k4 = f(y + dt * k3)
+    return y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4), geo
+
+
+@pytest.mark.parametrize("slipping", [False, True])
+@pytest.mark.parametrize("s_m", [0.3, 0.7])  # on the straight, in the bend
+def test_plant_step_is_classical_rk4_of_the_derivative(slipping, s_m):
+    """The step's plain-float RK4 (first stage shared with the traction check, rolling wheels'
+    speeds set by the constraint) equals RK4 of :func:`plant_derivative` with the mode held."""
+    route = compile_route([PieceSpec("straight", "r[0]", length_m=0.5, diameter_m=D14),
+                           PieceSpec("bend", "r[1]", angle_rad=math.pi / 2, radius_d=1.5, direction="up"),
+                           PieceSpec("straight", "r[2]", length_m=0.5), PieceSpec("end", "r[3]")])
+    robot = Robot()
+    p = dyn.plant_params(robot).values
+    tab = dyn.route_tables(route).table
+    x = np.zeros(dyn.N_STATE)
+    x[dyn.X.S], x[dyn.X.V] = s_m, 0.2
+    x[dyn.X.PHI], x[dyn.X.PHI_RATE], x[dyn.X.PSI], x[dyn.X.PSI_RATE] = 0.03, -0.2, -0.02, 0.1
+    x[dyn.X.ANGLE1:dyn.X.ENERGY_J + 1] = [1.0, 2.0, 3.0, 4.0]
+    volts = np.array([3.0, 2.0, 2.5])
+    mode, fslip = np.zeros(3), np.zeros(3)
+    if slipping:  # wheel 3 spins forward on the wall and keeps slipping over the step
+        geo = np.zeros(9)
+        dyn.local_geometry(tab, dyn.find_segment(tab, s_m, 0), s_m, geo)
+        nrm = np.zeros(3)
+        dyn.normal_forces(p, geo, np.ones(3), nrm)
+        x[dyn.X.W3], x[dyn.X.SLIP3] = 40.0, 1.0
+        mode[2], fslip[2] = 1.0, robot.friction_coefficient * nrm[2]
+    ref, geo = _rk4_reference(p, tab, x, volts, 0.005, mode, fslip)
+    x1 = x.copy()
+    dyn.plant_step(p, tab, x1, volts, 0.005, np.zeros(dyn.WORK_SHAPE))
+    rho, r = geo[5] / 2, robot.wheel_radius_m
+    for i in range(3):
+        if mode[i] == 0.0:  # rolling: the constraint sets the wheel's speed
+            ref[6 + i] = (ref[1] + rho * dyn.C_PHI[i] * ref[3] + rho * dyn.C_PSI[i] * ref[5]) / r
+    np.testing.assert_allclose(x1[:13], ref, rtol=1e-13, atol=1e-15)
+    assert list(x1[dyn.X.SLIP1:dyn.X.SLIP3 + 1]) == [0.0, 0.0, 1.0 if slipping else 0.0]
+    assert x1[dyn.X.JAMMED] == 0.0
+
+
+def test_jam_check_agrees_with_the_exact_clearance():
+    """The step's jam check (a cheap clearance bound first) flags exactly the attitudes where
+    :func:`end_clearance` is negative (or a tilt beyond 1.4 rad), straight and in bends, also for
+    hubs so large that the body jams within the bound's range of tilts."""
+    r, half = D14 / 2, Robot().body_length_m / 2
+    rng = np.random.default_rng(5)
+    n_jam = n = 0
+    for hub in (Robot().hub_radius_m, 0.10, 0.14):
+        for kappa, n_l, n_u in [(0.0, 1.0, 0.0), (1 / (1.5 * D14), 1.0, 0.0), (1 / (0.5 * D14), 0.0, -1.0),
+                                (1e-4, 0.0, 1.0)]:
+            for phi, psi in rng.uniform(-0.6, 0.6, (1000, 2)):
+                exact = (dyn.end_clearance(phi, psi, kappa, n_l, n_u, r, half, hub) < 0.0
+                         or abs(phi) > 1.4 or abs(psi) > 1.4)
+                assert dyn._jammed(phi, psi, kappa, n_l, n_u, r, half, hub) == exact
+                n_jam += exact
+                n += 1
+    assert 0.1 * n < n_jam < 0.9 * n  # both outcomes are well represented
