@@ -192,7 +192,8 @@ def _make_loop(fingerprint: int):
                     break
         return n, event, n_rec
 
-    ticks = njit(run_ticks)
+    # neither allocates: compiled without numba's reference counting (dynamics.njit)
+    ticks = njit(run_ticks, refcount=False)
 
     def run_readings(pp, tab, cp, x, cs, cmd, period, n_read, noise, noise_start, work, rec,
                      counts, counts_per_rad, metres_per_count, tgrid, trows, rpar, draws,
@@ -229,7 +230,7 @@ def _make_loop(fingerprint: int):
                 out_volts[r, i] = volts[i]
         return n_read, period, 0
 
-    return ticks, njit(run_readings)
+    return ticks, njit(run_readings, refcount=False)
 
 
 @njit

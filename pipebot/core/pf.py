@@ -347,6 +347,12 @@ class ParticleFilter:
         k_std = min(4.0 * config.scale_std, 0.9)
         self._s_slack = k_std / (1.0 - k_std) * stretch + 1e-6
         self._arange = np.arange(n)
+        # settings read at every update, as plain attributes
+        self._recovery = bool(config.recovery)
+        self._relocalize = bool(config.relocalize) and not self._recovery  # recovery covers it
+        self._ess_min = config.resample_ess_frac * n
+        self._odo_frac2 = config.odometry_noise_frac**2
+        self._odo_floor2 = config.odometry_noise_floor_m**2
         self.ess = float(n)
         self.w_slow = 0.0
         self.w_fast = 0.0
@@ -453,8 +459,7 @@ class ParticleFilter:
         if not math.isfinite(d):
             raise ValueError(f"delta_odometry_m must be finite, got {delta_odometry_m}")
         self._odometry_m += d
-        cfg = self.config
-        sigma = math.sqrt((cfg.odometry_noise_frac * d) ** 2 + cfg.odometry_noise_floor_m**2)
+        sigma = math.sqrt(self._odo_frac2 * d * d + self._odo_floor2)
         if self._noise_at >= self._noise.size:
             _k.fill_normals(self._rng, self._noise)
             self._noise_at = 0
@@ -598,7 +603,7 @@ class ParticleFilter:
 
     def _after_weighting(self, log_relative_evidence: float, echo: bool) -> None:
         cfg = self.config
-        if cfg.relocalize and not cfg.recovery:  # with recovery on, its injection handles this
+        if self._relocalize:
             if echo and log_relative_evidence < _LOG_CONTRADICTION:
                 self._contradicting.append((self._odometry_m, self._last_z.copy()))
                 if len(self._contradicting) >= cfg.relocalize_after and self._pending is None:
@@ -608,7 +613,7 @@ class ParticleFilter:
                         self._pending_local = True
                         self.n_relocalizations += 1
                         return  # injected at the next predict, then weighted with the rest
-            else:
+            elif self._contradicting:
                 self._contradicting = []
         self._resample_if_needed(log_relative_evidence)
 
@@ -658,6 +663,11 @@ class ParticleFilter:
 
     def _resample_if_needed(self, log_relative_evidence: float):
         cfg = self.config
+        if not self._recovery:
+            self.last_inject_ratio = 0.0
+            if self.ess < self._ess_min:
+                self._resample(0)
+            return
         inject = 0.0
         if cfg.recovery:
             if self._refractory > 0:
@@ -681,7 +691,7 @@ class ParticleFilter:
             # odometry and weighted by the next reading before anyone reads an estimate off them.
             self._pending = self._draw_injection(int(round(min(inject, cfg.max_inject_frac) * self.n)))
             self._refractory = int(math.ceil(1.0 / cfg.alpha_fast))
-        elif self.ess < cfg.resample_ess_frac * self.n:
+        elif self.ess < self._ess_min:
             self._resample(0)
 
     def _in_fitting(self) -> bool:

@@ -23,11 +23,16 @@ from pipebot.core.dynamics import HAVE_NUMBA, njit
 if HAVE_NUMBA:
     from numba import njit as _numba_njit
 
+    from pipebot.core.dynamics import _NRT_OPTION
+
     def njit_sums(fn):
-        """:func:`njit`, with sums allowed to be reordered (``reassoc``, ``nsz``): the reductions
-        are vectorised (3x faster); a sum then differs from a left-to-right loop's in its last
-        bits, the same on every run."""
-        return _numba_njit(cache=True, error_model="numpy", fastmath={"reassoc", "nsz"})(fn)
+        """:func:`njit` without reference counting, with sums allowed to be reordered
+        (``reassoc``, ``nsz``): the reductions are vectorised (3x faster); a sum then differs from a
+        left-to-right loop's in its last bits, the same on every run."""
+        opts = {"cache": True, "error_model": "numpy", "fastmath": {"reassoc", "nsz"}}
+        if _NRT_OPTION:
+            opts["_nrt"] = False
+        return _numba_njit(**opts)(fn)
 
 else:  # pragma: no cover - exercised only without numba
     njit_sums = njit
@@ -44,7 +49,7 @@ def fill_normals(rng, out):
         out[i] = rng.standard_normal()
 
 
-@njit
+@njit(refcount=False)
 def predict_pass(x, q, lower, exit_m, d, sigma, noise):
     """``x += d + sigma noise`` per particle, then its table coordinate ``q = max(x, lower)``.
 
@@ -76,7 +81,7 @@ def predict_pass(x, q, lower, exit_m, d, sigma, noise):
     return x_lo, x_hi, q_lo, q_hi, margin
 
 
-@njit
+@njit(refcount=False)
 def table_coordinates(x, q, lower):
     """``q = max(x, lower)`` of every particle (after an initialisation, crossing or resampling)."""
     for i in range(x.size):
@@ -95,7 +100,7 @@ def cell_slopes(grid, row):
     return out
 
 
-@njit
+@njit(refcount=False)
 def _cell(grid, qi):
     """``j`` with ``grid[j] <= qi < grid[j + 1]`` by bisection (``grid[0] <= qi < grid[-1]``)."""
     lo = 0
@@ -118,7 +123,7 @@ def padded_table(grid, row):
     return g, r, cell_slopes(g, r)
 
 
-@njit
+@njit(refcount=False)
 def hit_exponents(q, grid, row, slope, zs, b, cap, t, short, t2):
     """``t = b - min((row(q) - zs)^2, cap)``; if ``short``, ``t2 = row(q)`` where ``row(q) > zs``
     (a nearer echo than expected is possible), else ``inf`` (numpy then divides, vectorised).
@@ -148,7 +153,7 @@ def hit_exponents(q, grid, row, slope, zs, b, cap, t, short, t2):
             t2[i] = r if r > zs else math.inf
 
 
-@njit
+@njit(refcount=False)
 def accumulate_and_shift(logw, t, bound, floor, out):
     """``logw += t``, then ``out = max(logw - bound, floor)`` (one pass)."""
     for i in range(logw.size):
