@@ -17,8 +17,10 @@ ESS < N/2. The stretch timed has an echo in every reading (the likelihood is alw
   with ``filterpy.monte_carlo.systematic_resample``.
 - ``floor_us``: drawing the N normals of the prediction and one ``exp`` over N.
 
-Mean microseconds per step (resampling included) over the same readings, in one run; prints
-JSON keyed by N.
+Mean microseconds per step (resampling included) over the same readings; the four are run in
+turn, ``--rounds`` times (default 5), and each figure is the median over the rounds of that round's
+mean, so that a machine whose speed drifts (a shared one) weighs on all of them alike. Prints JSON
+keyed by N.
 Run: ``python benchmarks/bench_pf.py`` (needs ``pip install -e .[bench]`` and ``pip install --no-deps particles``: particles 0.4 declares numpy<2 but runs on numpy 2; see docs/localization.md).
 """
 
@@ -189,6 +191,7 @@ def main(argv=None):
                     help="particle counts")
     ap.add_argument("--steps", type=int, default=N_STEPS, help="steps timed per filter (<= 340)")
     ap.add_argument("--skip-peers", action="store_true", help="time pipebot and the floor only")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds of the four, in turn (median)")
     args = ap.parse_args(argv)
     plan, table, ranger, lik, odo, z = problem()
     steps = min(args.steps, len(z))
@@ -196,18 +199,26 @@ def main(argv=None):
     truth = START_S_M + SPEED_M_PER_S / RATE_HZ * steps
     out = {}
     for n in args.n:
+        runs = {"pipebot": [], "particles": [], "filterpy": [], "floor": []}
+        err = {}
+        for _ in range(args.rounds):
+            t, est = run_pipebot(n, plan, table, ranger, odo, z)
+            runs["pipebot"].append(float(np.mean(t)))
+            err["pipebot"] = est - truth
+            if not args.skip_peers:
+                t, est = run_particles(n, plan, table, lik, odo, z)
+                runs["particles"].append(float(np.mean(t)))
+                err["particles"] = est - truth
+                t, est = run_filterpy(n, plan, table, lik, odo, z)
+                runs["filterpy"].append(float(np.mean(t)))
+                err["filterpy"] = est - truth
+            runs["floor"].append(float(np.mean(run_floor(n, steps))))
         row = {}
-        t, est = run_pipebot(n, plan, table, ranger, odo, z)
-        row["pipebot_us"] = round(float(np.mean(t)) * 1e6, 1)
-        row["pipebot_final_error_m"] = round(est - truth, 4)
-        if not args.skip_peers:
-            t, est = run_particles(n, plan, table, lik, odo, z)
-            row["particles_us"] = round(float(np.mean(t)) * 1e6, 1)
-            row["particles_final_error_m"] = round(est - truth, 4)
-            t, est = run_filterpy(n, plan, table, lik, odo, z)
-            row["filterpy_us"] = round(float(np.mean(t)) * 1e6, 1)
-            row["filterpy_final_error_m"] = round(est - truth, 4)
-        row["floor_us"] = round(float(np.mean(run_floor(n, steps))) * 1e6, 1)
+        for name in ("pipebot", "particles", "filterpy"):
+            if runs[name]:
+                row[f"{name}_us"] = round(float(np.median(runs[name])) * 1e6, 1)
+                row[f"{name}_final_error_m"] = round(err[name], 4)
+        row["floor_us"] = round(float(np.median(runs["floor"])) * 1e6, 1)
         out[str(n)] = row
     print(json.dumps(out, indent=2))
 
