@@ -15,7 +15,9 @@ ESS < N/2. The stretch timed has an echo in every reading (the likelihood is alw
   systematic resampling at ESS < N/2 (its defaults) -- one ``next(alg)``.
 - ``filterpy_us``: the numpy filter of filterpy's documentation (linear weights ``w *= p``, ``neff``)
   with ``filterpy.monte_carlo.systematic_resample``.
-- ``floor_us``: drawing the N normals of the prediction and one ``exp`` over N.
+- ``floor_us``: drawing the N normals of the prediction (numpy's Generator) and one ``exp`` over N;
+  ``floor_compiled_draws_us``: the same with the normals drawn as pipebot draws them (numba's
+  implementation of the Generator, in blocks: ~3x faster than numpy's here), the lower floor.
 
 Mean microseconds per step (resampling included) over the same readings; the four are run in
 turn, ``--rounds`` times (default 5), and each figure is the median over the rounds of that round's
@@ -185,6 +187,28 @@ def run_floor(n, steps):
     return times
 
 
+def run_floor_compiled_draws(n, steps):
+    """The floor with the normals drawn as pipebot draws them (numba's Generator, in blocks)."""
+    from pipebot.core.pf_kernels import fill_normals
+
+    rng = np.random.default_rng(7)
+    per = max(1, (1 << 15) // n)
+    block = np.empty(per * n)
+    fill_normals(rng, block[:1])  # compile / load before timing
+    buf = np.empty(n)
+    times = np.empty(steps)
+    at = block.size
+    for k in range(steps):
+        t0 = time.perf_counter()
+        if at >= block.size:
+            fill_normals(rng, block)
+            at = 0
+        np.exp(block[at:at + n], out=buf)
+        at += n
+        times[k] = time.perf_counter() - t0
+    return times
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="*", default=[1_000, 10_000, 100_000],
@@ -199,7 +223,7 @@ def main(argv=None):
     truth = START_S_M + SPEED_M_PER_S / RATE_HZ * steps
     out = {}
     for n in args.n:
-        runs = {"pipebot": [], "particles": [], "filterpy": [], "floor": []}
+        runs = {"pipebot": [], "particles": [], "filterpy": [], "floor": [], "floor_c": []}
         err = {}
         for _ in range(args.rounds):
             t, est = run_pipebot(n, plan, table, ranger, odo, z)
@@ -213,12 +237,14 @@ def main(argv=None):
                 runs["filterpy"].append(float(np.mean(t)))
                 err["filterpy"] = est - truth
             runs["floor"].append(float(np.mean(run_floor(n, steps))))
+            runs["floor_c"].append(float(np.mean(run_floor_compiled_draws(n, steps))))
         row = {}
         for name in ("pipebot", "particles", "filterpy"):
             if runs[name]:
                 row[f"{name}_us"] = round(float(np.median(runs[name])) * 1e6, 1)
                 row[f"{name}_final_error_m"] = round(err[name], 4)
         row["floor_us"] = round(float(np.median(runs["floor"])) * 1e6, 1)
+        row["floor_compiled_draws_us"] = round(float(np.median(runs["floor_c"])) * 1e6, 1)
         out[str(n)] = row
     print(json.dumps(out, indent=2))
 

@@ -14,8 +14,9 @@ stored as ``x``, the arc length *as the sensor sees it*: on stretch ``j``,
     s = A_j - kappa * (A_j - x) on a stretch,      s = x in a fitting,
 
 and since the rangers see the truth geometry, whose straights have the truth length, the expected
-reading of a particle is the map's range table read at ``x`` (one ``np.interp`` per reading, no
-per-particle geometry). ``kappa`` is drawn from ``N(1, scale_std^2)`` when a particle enters a
+reading of a particle is the map's range table read at ``q = max(x, E_{j-1})`` (no per-particle
+geometry; the clamp at the stretch's start keeps a particle whose stretch is longer than the map
+says from reading the previous fitting's part of the table). ``kappa`` is drawn from ``N(1, scale_std^2)`` when a particle enters a
 stretch (``x`` starts at ``A_j - (A_j - E_{j-1}) / kappa``); readings then pick out the particles
 whose (x, kappa) fit, so the scale is learned on every stretch.
 
@@ -43,10 +44,17 @@ Algorithm 1 with the pitfalls of peers avoided
   particles lower the evidence, which would otherwise feed more injection); and the injection is
   done at the start of the next update, so that the new particles are weighted by a reading before
   an estimate is read off them.
+- relocalization (local sensor resetting, only while recovery is off): when
+  ``relocalize_after`` readings with an echo in a row score below 1 % of what a well-placed
+  particle scores, ``relocalize_frac`` of the particles are re-drawn where those readings, with the
+  odometry between them, fit the table, within the belief's span widened by
+  ``relocalize_radius_m + 4 scale_std L`` (docs/localization.md).
 
 Outputs per update: :meth:`ParticleFilter.estimate` (weighted mean and std of the map arc length)
-and :meth:`ParticleFilter.prob_in_window`. The hot path is vectorised numpy on preallocated
-buffers, with no Python loop over particles; every random draw comes from the ``rng`` given.
+and :meth:`ParticleFilter.prob_in_window`. The hot path is a few compiled passes over
+preallocated buffers (:mod:`pipebot.core.pf_kernels`: prediction, table look-up and hit exponent,
+accumulation, sums and moments) and numpy's vectorised ``exp``/``log1p``/divide; every random draw
+comes from the ``rng`` given (the prediction's normals in blocks).
 """
 
 from __future__ import annotations
@@ -97,8 +105,9 @@ class MixtureLikelihood:
             raise ValueError(f"sigma_m must be > 0, got {self.sigma_m}")
         if not 0 <= self.min_range_m < self.max_range_m:
             raise ValueError("need 0 <= min_range_m < max_range_m")
-        if min(self.z_hit, self.z_short, self.z_max) < 0 or self.z_rand <= 0:
-            raise ValueError("mixture weights must be >= 0, and z_rand > 0 (so nothing is zeroed)")
+        if min(self.z_short, self.z_max) < 0 or self.z_hit <= 0 or self.z_rand <= 0:
+            raise ValueError("mixture weights must be >= 0, z_hit > 0 (an echo must be able to "
+                             "place the robot) and z_rand > 0 (so nothing is zeroed)")
 
     @property
     def weights(self) -> tuple[float, float, float, float]:
@@ -435,7 +444,14 @@ class ParticleFilter:
         self._set(slice(None), *self._from_map(s))
         self._sort()
         self._reset_weights()
+        self._forget_pending()
+
+    def _forget_pending(self) -> None:
+        """A new belief: draws queued for the next predict (recovery's, relocalization's) and the
+        readings that contradicted the old belief no longer apply."""
         self._contradicting = []
+        self._pending = None
+        self._pending_local = False
 
     def init_global(self) -> None:
         """Belief uniform over the whole route (paper Algorithm 1: "uniformly randomize")."""
@@ -443,7 +459,7 @@ class ParticleFilter:
         self._set(slice(None), *self._from_map(s))
         self._sort()
         self._reset_weights()
-        self._contradicting = []
+        self._forget_pending()
 
     # ------------------------------------------------------------------ Algorithm 1
 
@@ -550,7 +566,7 @@ class ParticleFilter:
                 bound += math.log1p(math.exp(tm.b_none))
             else:
                 log_c0 += tm.log_c0_echo
-                bound += math.log1p(math.exp(tm.b_echo) + tm.short_echo / (tm.scale * z))
+                bound += math.log1p(math.exp(tm.b_echo) + tm.short_echo / max(tm.scale * z, 1e-300))
             active.append((k, z, no_echo))
         if not used:
             return self.ess
@@ -604,7 +620,9 @@ class ParticleFilter:
     def _after_weighting(self, log_relative_evidence: float, echo: bool) -> None:
         cfg = self.config
         if self._relocalize:
-            if echo and log_relative_evidence < _LOG_CONTRADICTION:
+            if echo and log_relative_evidence < _LOG_CONTRADICTION and not self._in_fitting():
+                # (readings from inside a fitting are not kept: the sensed position jumps at the
+                # exit, so they could not be fitted with the odometry to the ones after it)
                 self._contradicting.append((self._odometry_m, self._last_z.copy()))
                 if len(self._contradicting) >= cfg.relocalize_after and self._pending is None:
                     self._pending = self._draw_local()

@@ -34,7 +34,7 @@ class FilterConfig(Config):
         ge=0,
         description="Range model error added (in quadrature) to the sensor's noise in the hit term [m].",
     )
-    z_hit: float = Field(0.85, ge=0, description="Mixture weight of the expected echo (hit).")
+    z_hit: float = Field(0.85, gt=0, description="Mixture weight of the expected echo (hit); > 0.")
     z_short: float = Field(0.05, ge=0, description="Mixture weight of an unexpected nearer echo.")
     z_max: float = Field(0.05, ge=0, description="Mixture weight of a missed echo (max-range reading).")
     z_rand: float = Field(0.05, gt=0, description="Mixture weight of a random reading (must be > 0).")

@@ -160,19 +160,29 @@ def test_likelihood_never_zeroes_a_particle():
 
 
 def test_fused_update_equals_the_reference_likelihood(scene):
-    pf = ParticleFilter(scene.plan.route, scene.table, scene.mission.filter, 500,
-                        rng=np.random.default_rng(0), start_s_m=3.0)
+    """The compiled update against the reference likelihood on the table read at q = max(x, E),
+    for readings with an echo, without, and at the minimum range; resampling off so every
+    update is checked."""
+    cfg = scene.mission.filter.model_copy(update=dict(resample_ess_frac=1e-6, scale_std=0.05))
+    pf = ParticleFilter(scene.plan.route, scene.table, cfg, 500, rng=np.random.default_rng(0),
+                        start_s_m=3.0, range_noise_std_m=scene.ranger.noise_std_m,
+                        min_range_m=scene.ranger.min_range_m)
     pf.init_global()
     lik = pf.likelihoods[0]
-    for z in (2.41, 4.0):
+    assert np.any(pf.x < pf._lower)  # some particles read the table at their stretch's start
+    checked = 0
+    for z in (2.41, 4.0, 1.7, scene.ranger.min_range_m, 3.2):
         before = pf.logw.copy()
-        x = pf.x.copy()
+        q = np.maximum(pf.x, pf._lower)
         pf.update([z])
-        expected = before + lik.log_likelihood(np.interp(x, scene.table.s_m, scene.table.range_m[0]), z)
+        r = np.maximum(np.interp(q, scene.table.s_m, scene.table.range_m[0]), lik.min_range_m)
+        expected = before + lik.log_likelihood(r, z)
         expected -= np.log(np.sum(np.exp(expected - expected.max()))) + expected.max()
-        if pf.n_resamples == 0:
-            np.testing.assert_allclose(pf.logw, expected, atol=1e-9)
-            np.testing.assert_allclose(pf.weights, np.exp(expected), atol=1e-12)
+        assert pf.n_resamples == 0
+        np.testing.assert_allclose(pf.logw, expected, atol=1e-9)
+        np.testing.assert_allclose(pf.weights, np.exp(expected), atol=1e-12)
+        checked += 1
+    assert checked == 5
 
 
 def test_a_reading_that_fits_no_particle_leaves_finite_normalised_weights(scene):
@@ -422,3 +432,19 @@ def test_estimate_is_that_of_the_current_particles_and_weights(scene):
         assert mean == pytest.approx(ref, abs=1e-9)
         assert std == pytest.approx(math.sqrt(np.average((sm - ref) ** 2, weights=w)), abs=1e-7)
     assert pf.n_resamples > 0
+
+
+def test_a_new_belief_drops_draws_queued_for_the_old_one(scene):
+    """Relocalization (or recovery) queues particles for the next predict; a re-initialisation in
+    between (the supervisor's felt turn does one) must not let them back in."""
+    cfg = scene.mission.filter.model_copy(update=dict(recovery=False))
+    pf = ParticleFilter(scene.plan.route, scene.table, cfg, 300, rng=np.random.default_rng(4),
+                        range_noise_std_m=scene.ranger.noise_std_m,
+                        min_range_m=scene.ranger.min_range_m)
+    pf.init_known(2.0, 0.01)
+    pf._pending = pf._from_table(np.full(150, 4.5))  # as _after_weighting would queue them
+    pf._pending_local = True
+    pf.init_known(5.0, 0.01)
+    pf.predict(0.0)
+    assert np.all(np.abs(pf.map_s() - 5.0) < 0.1)
+    assert pf.n_relocalizations == 0 and pf.n_injections == 0
