@@ -316,6 +316,7 @@ class ParticleFilter:
         self._rows = [np.ascontiguousarray(table.range_m[i], dtype=float) for i in range(k)]
         self._rows_scaled = [np.ascontiguousarray(self._terms[i].scale * np.maximum(row, rmin[i]))
                              for i, row in enumerate(self._rows)]
+        _k.compile_all()
         self._padded = [_k.padded_table(self._grid, row) for row in self._rows_scaled]
         self._rows_clamped = [(row / self._terms[i].scale).tolist()
                               for i, row in enumerate(self._rows_scaled)]

@@ -239,3 +239,26 @@ def window_mass(s, w, lo, hi):
         if lo <= si <= hi:
             m += w[i]
     return m
+
+
+_READY = False
+
+
+def compile_all() -> None:
+    """Compile (or load from numba's cache) every pass now, on tiny arrays, once per process: the
+    filter's first update then measures the filter, not the compiler."""
+    global _READY
+    if _READY:
+        return
+    f = np.zeros(2)
+    fill_normals(np.random.default_rng(0), f[:1])
+    predict_pass(f.copy(), f.copy(), f, f + 1.0, 0.0, 0.0, f)
+    table_coordinates(f.copy(), f.copy(), f)
+    g, r, s = padded_table(np.array([0.0, 1.0]), np.array([1.0, 2.0]))
+    hit_exponents(f, g, r, s, 1.0, 1.0, 2.0, f.copy(), True, f.copy())
+    accumulate_and_shift(f.copy(), f, 0.0, -700.0, f.copy())
+    sum_and_squares(f)
+    weight_sums_and_moments(f, f, f, f, f.copy())
+    map_moments(f, f, f, f, f.copy())
+    window_mass(f, f, 0.0, 1.0)
+    _READY = True
