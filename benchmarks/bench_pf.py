@@ -16,8 +16,8 @@ ESS < N/2. The stretch timed has an echo in every reading (the likelihood is alw
 - ``filterpy_us``: the numpy filter of filterpy's documentation (linear weights ``w *= p``, ``neff``)
   with ``filterpy.monte_carlo.systematic_resample``.
 - ``floor_us``: drawing the N normals of the prediction (numpy's Generator) and one ``exp`` over N;
-  ``floor_compiled_draws_us``: the same with the normals drawn as pipebot draws them (numba's
-  implementation of the Generator, in blocks: ~3x faster than numpy's here), the lower floor.
+  ``floor_compiled_draws_us``: the same with the normals drawn as pipebot draws them
+  (xoshiro256++ and a ziggurat, compiled: ~3 ns against numpy's ~14 ns here), the lower floor.
 
 Mean microseconds per step (resampling included) over the same readings; the four are run in
 turn, ``--rounds`` times (default 5), and each figure is the median over the rounds of that round's
@@ -188,23 +188,17 @@ def run_floor(n, steps):
 
 
 def run_floor_compiled_draws(n, steps):
-    """The floor with the normals drawn as pipebot draws them (numba's Generator, in blocks)."""
-    from pipebot.core.pf_kernels import fill_normals
+    """The floor with the normals drawn as pipebot draws them (xoshiro256++ + ziggurat, compiled)."""
+    from pipebot.core.pf_kernels import ZIG_F, ZIG_K, ZIG_W, fill_normals, normal_state
 
-    rng = np.random.default_rng(7)
-    per = max(1, (1 << 15) // n)
-    block = np.empty(per * n)
-    fill_normals(rng, block[:1])  # compile / load before timing
+    st = normal_state(np.random.default_rng(7))
     buf = np.empty(n)
+    fill_normals(st, ZIG_K, ZIG_W, ZIG_F, buf[:1])  # compile / load before timing
     times = np.empty(steps)
-    at = block.size
     for k in range(steps):
         t0 = time.perf_counter()
-        if at >= block.size:
-            fill_normals(rng, block)
-            at = 0
-        np.exp(block[at:at + n], out=buf)
-        at += n
+        fill_normals(st, ZIG_K, ZIG_W, ZIG_F, buf)
+        np.exp(buf, out=buf)
         times[k] = time.perf_counter() - t0
     return times
 

@@ -54,7 +54,8 @@ Outputs per update: :meth:`ParticleFilter.estimate` (weighted mean and std of th
 and :meth:`ParticleFilter.prob_in_window`. The hot path is a few compiled passes over
 preallocated buffers (:mod:`pipebot.core.pf_kernels`: prediction, table look-up and hit exponent,
 accumulation, sums and moments) and numpy's vectorised ``exp``/``log1p``/divide; every random draw
-comes from the ``rng`` given (the prediction's normals in blocks).
+comes from the ``rng`` given (the prediction's normals from a xoshiro256++ state seeded by it,
+drawn inside the compiled pass: pf_kernels).
 """
 
 from __future__ import annotations
@@ -220,7 +221,6 @@ def approach_window(route: Route, index: int, config, *, standoff_m: float = 0.0
 
 _LOG_CONTRADICTION = math.log(0.01)  # a reading scoring < 1 % of what a well-placed particle scores
 _EXP_FLOOR = -700.0  # exp() of anything lower is denormal or 0, and numpy's exp is slow there
-_NOISE_BLOCK = 1 << 15  # normals drawn per call of the noise kernel (256 KiB: stays in cache)
 
 
 @dataclass(frozen=True)
@@ -328,20 +328,20 @@ class ParticleFilter:
                          for row in self._rows]
 
         # State and buffers.
-        self.x = np.empty(n)
-        self.kappa = np.empty(n)
-        self._c = np.empty(n)  # 1 - kappa
+        # per-particle floats as rows of one block (x, kappa, 1 - kappa, anchor, exit, lower), and a
+        # spare block: resampling gathers into the spare and the two swap (_bind)
+        self._block = np.empty((6, n))
+        self._block2 = np.empty((6, n))
         self._j = np.empty(n, dtype=np.intp)
-        self._anchor = np.empty(n)
-        self._exit = np.empty(n)
+        self._j2 = np.empty(n, dtype=np.intp)
+        self._idx = np.empty(n, dtype=np.intp)  # ancestors (resampling scratch)
+        self._bind()
         self.logw = np.empty(n)
         self._wu = np.empty(n)  # exp(logw - shift): weights up to the factor 1 / _tot
         self._tot = float(n)
-        self._lower = np.empty(n)  # start of the particle's stretch: q = max(x, lower)
         self._q = np.empty(n)  # table coordinate (pf_kernels)
-        # standard normals for the next predicts, drawn in blocks (pf_kernels.fill_normals)
-        self._noise = np.empty(max(1, _NOISE_BLOCK // n) * n)
-        self._noise_at = self._noise.size
+        # the prediction's normals: drawn inside its compiled pass from a state seeded by rng
+        self._normal_state = _k.normal_state(rng)
         self._t1 = np.empty(n)
         self._t2 = np.empty(n)
         self._mask = np.empty(n, dtype=bool)
@@ -356,7 +356,6 @@ class ParticleFilter:
         stretch = float(np.diff(np.concatenate([[0.0], self.layout.anchors_m])).max())
         k_std = min(4.0 * config.scale_std, 0.9)
         self._s_slack = k_std / (1.0 - k_std) * stretch + 1e-6
-        self._arange = np.arange(n)
         # settings read at every update, as plain attributes
         self._recovery = bool(config.recovery)
         self._relocalize = bool(config.relocalize) and not self._recovery  # recovery covers it
@@ -386,6 +385,13 @@ class ParticleFilter:
             self.init_known(start_s_m, config.init_std_m)
 
     # ------------------------------------------------------------------ initialisation
+
+    def _bind(self) -> None:
+        """Name the rows of the particle block: ``x``, ``kappa``, ``1 - kappa`` (``_c``), the
+        fitting's entry (``_anchor``) and exit (``_exit``), and the stretch's start (``_lower``:
+        ``q = max(x, lower)``)."""
+        b = self._block
+        self.x, self.kappa, self._c, self._anchor, self._exit, self._lower = b
 
     def _draw_scale(self, size: int) -> np.ndarray:
         std = self.config.scale_std
@@ -477,13 +483,9 @@ class ParticleFilter:
             raise ValueError(f"delta_odometry_m must be finite, got {delta_odometry_m}")
         self._odometry_m += d
         sigma = math.sqrt(self._odo_frac2 * d * d + self._odo_floor2)
-        if self._noise_at >= self._noise.size:
-            _k.fill_normals(self._rng, self._noise)
-            self._noise_at = 0
-        noise = self._noise[self._noise_at:self._noise_at + self.n]
-        self._noise_at += self.n
-        x_lo, x_hi, q_lo, q_hi, margin = _k.predict_pass(self.x, self._q, self._lower, self._exit,
-                                                         d, sigma, noise)
+        x_lo, x_hi, q_lo, q_hi, margin = _k.predict_pass(
+            self.x, self._q, self._lower, self._exit, d, sigma, self._normal_state, _k.ZIG_K,
+            _k.ZIG_W, _k.ZIG_F)
         self._s_valid = False
         if margin <= 0.0:  # some particles passed their fitting's exit
             np.less_equal(self._exit, self.x, out=self._mask)
@@ -771,16 +773,13 @@ class ParticleFilter:
     def _resample(self, n_inject: int, injected=None):
         """Systematic resampling of ``n - n_inject`` particles (O(N)), then the injected ones."""
         keep = self.n - n_inject
-        cum = np.cumsum(self._wu, out=self._t1)
-        cum *= keep / cum[-1]
-        cum[-1] = keep  # clamp the last cumulative weight
-        cum -= self._rng.random()
-        np.ceil(cum, out=cum)
-        np.clip(cum, 0, keep, out=cum)
-        counts = np.diff(cum, prepend=0.0).astype(np.intp)
-        idx = np.repeat(self._arange, counts)
-        for arr in (self.x, self.kappa, self._c, self._j, self._anchor, self._exit, self._lower):
-            arr[:keep] = arr[idx]
+        # cumulative weights scaled to keep, the last one clamped, ceil(C - u) (Kitagawa): one
+        # compiled pass that gathers the ancestors into the spare block, then a swap
+        _k.systematic_gather(self._wu, keep, self._rng.random(), self._t1, self._block, self._j,
+                             self._block2, self._j2, self._idx)
+        self._block, self._block2 = self._block2, self._block
+        self._j, self._j2 = self._j2, self._j
+        self._bind()
         if n_inject:
             self._set(slice(keep, None), *injected)
             self._sort()

@@ -38,23 +38,117 @@ else:  # pragma: no cover - exercised only without numba
     njit_sums = njit
 
 
-@njit
-def fill_normals(rng, out):
-    """``out[:] = N(0, 1)`` draws from ``rng`` (numba's ziggurat: ~2x faster than numpy's here).
+# ---------------------------------------------------------------------------------------------
+# Standard normals for the prediction, drawn inside the compiled pass.
+#
+# numpy's Generator draws a normal in ~14 ns on the development machine and numba's implementation of
+# it in ~4 ns plus ~10 us per call (a Generator is unboxed at every call); drawn in blocks, the block
+# also evicts the filter's arrays from the cache. So the prediction draws its own: xoshiro256++
+# (Blackman & Vigna, "Scrambled linear pseudorandom number generators", ACM TOMS 2021) for the bits
+# and the 256-layer ziggurat of Marsaglia & Tsang ("The ziggurat method for generating random
+# variables", J. Stat. Softw. 2000) for the normals, ~2-3 ns each, inline. The state (4 x uint64)
+# is seeded from the filter's own Generator (:func:`normal_state`), so every draw still comes from
+# the ``rng`` given and the same seed gives the same numbers. Tested for the distribution (moments,
+# tails, Kolmogorov-Smirnov) in tests/core/test_pf_kernels.py.
 
-    Passing a Generator into a compiled function costs ~10 us, so the filter draws many steps'
-    noise in one call and hands each step its slice.
-    """
-    for i in range(out.size):
-        out[i] = rng.standard_normal()
+_U64 = np.uint64
+_ZIG_R = 3.6541528853610088  # right edge of the base layer (256 layers)
+_ZIG_V = 0.00492867323399  # area of every layer, for f(x) = exp(-x^2 / 2)
+
+
+def _ziggurat_tables(n: int = 256):
+    """``(k, w, f)``: layer ``i`` is ``[0, x_i] x [f(x_i), f(x_{i+1})]`` (the base layer ``i = 0``
+    with ``x_0 = V / f(r)`` includes the tail beyond ``x_1 = r``), ``x_{i+1} = f^-1(f(x_i) + V/x_i)``;
+    ``k_i = floor(2^52 x_{i+1} / x_i)`` (the fast test on a 52-bit integer), ``w_i = x_i / 2^52``,
+    ``f_i = f(x_i)`` (``x_n = 0``)."""
+    def f(v):
+        return math.exp(-0.5 * v * v)
+
+    x = np.zeros(n + 1)
+    x[0] = _ZIG_V / f(_ZIG_R)
+    x[1] = _ZIG_R
+    for i in range(1, n - 1):
+        x[i + 1] = math.sqrt(-2.0 * math.log(f(x[i]) + _ZIG_V / x[i]))
+    if abs(f(x[n - 1]) + _ZIG_V / x[n - 1] - 1.0) > 1e-9:  # pragma: no cover - constants checked
+        raise RuntimeError("ziggurat layers do not close")
+    k = np.array([math.floor(x[i + 1] / x[i] * 2.0**52) for i in range(n)], dtype=np.uint64)
+    return k, x[:n] / 2.0**52, np.array([f(v) for v in x])
+
+
+ZIG_K, ZIG_W, ZIG_F = _ziggurat_tables()
+
+
+def normal_state(rng) -> np.ndarray:
+    """A xoshiro256++ state (4 x uint64, never all zero) drawn from the Generator ``rng``."""
+    return rng.integers(1, 2**63, size=4, dtype=np.uint64)
+
+
+@njit(inline=True, refcount=False)
+def _next_u64(st):
+    s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
+    t0 = s0 + s3
+    out = ((t0 << _U64(23)) | (t0 >> _U64(41))) + s0
+    t = s1 << _U64(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    st[0], st[1], st[2], st[3] = s0, s1, s2, (s3 << _U64(45)) | (s3 >> _U64(19))
+    return out
 
 
 @njit(refcount=False)
-def predict_pass(x, q, lower, exit_m, d, sigma, noise):
-    """``x += d + sigma noise`` per particle, then its table coordinate ``q = max(x, lower)``.
+def _uniform(st):
+    """A uniform double in [0, 1) (53 bits)."""
+    return (_next_u64(st) >> _U64(11)) * (1.0 / 9007199254740992.0)
 
-    ``noise``: one standard normal per particle. Returns
-    ``(x_min, x_max, q_min, q_max, min(exit - x))``.
+
+@njit(refcount=False)
+def _normal(st, k, w, f):
+    """One standard normal by the ziggurat (the whole draw, any path)."""
+    while True:
+        u = _next_u64(st)
+        i = u & _U64(0xFF)
+        a = (u >> _U64(9)) & _U64(0xFFFFFFFFFFFFF)
+        xv = np.float64(a) * w[i]
+        if a < k[i]:
+            return -xv if (u >> _U64(8)) & _U64(1) else xv
+        v = _ziggurat_edge(st, f, i, (u >> _U64(8)) & _U64(1), xv)
+        if v == v:
+            return v
+
+
+@njit(refcount=False)
+def _ziggurat_edge(st, f, i, sign, xv):
+    """The rare part of a draw whose fast test failed: the tail beyond r (layer 0, Marsaglia's
+    method) or the wedge test of the same x; NaN if rejected (draw again)."""
+    if i == 0:
+        while True:
+            xx = -math.log(1.0 - _uniform(st)) / _ZIG_R
+            yy = -math.log(1.0 - _uniform(st))
+            if yy + yy > xx * xx:
+                v = _ZIG_R + xx
+                return -v if sign else v
+    y = f[i] + _uniform(st) * (f[i + 1] - f[i])
+    if y < math.exp(-0.5 * xv * xv):
+        return -xv if sign else xv
+    return math.nan
+
+
+@njit(refcount=False)
+def fill_normals(st, k, w, f, out):
+    """``out[:] = N(0, 1)`` from the state ``st`` (:func:`normal_state`; updated)."""
+    for j in range(out.size):
+        out[j] = _normal(st, k, w, f)
+
+
+@njit(refcount=False)
+def predict_pass(x, q, lower, exit_m, d, sigma, st, k, w, f):
+    """``x += d + sigma N(0, 1)`` per particle (normals from the state ``st``, ziggurat inline), then
+    its table coordinate ``q = max(x, lower)``.
+
+    Returns ``(x_min, x_max, q_min, q_max, min(exit - x))``.
     """
     n = x.size
     x_lo = math.inf
@@ -62,8 +156,31 @@ def predict_pass(x, q, lower, exit_m, d, sigma, noise):
     q_lo = math.inf
     q_hi = -math.inf
     margin = math.inf
+    s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
     for i in range(n):
-        xi = x[i] + d + sigma * noise[i]
+        # xoshiro256++ step and the ziggurat's fast test, on local state
+        t0 = s0 + s3
+        u = ((t0 << _U64(23)) | (t0 >> _U64(41))) + s0
+        t = s1 << _U64(17)
+        s2 ^= s0
+        s3 ^= s1
+        s1 ^= s2
+        s0 ^= s3
+        s2 ^= t
+        s3 = (s3 << _U64(45)) | (s3 >> _U64(19))
+        layer = u & _U64(0xFF)
+        a = (u >> _U64(9)) & _U64(0xFFFFFFFFFFFFF)
+        g = np.float64(a) * w[layer]
+        if a < k[layer]:
+            if (u >> _U64(8)) & _U64(1):
+                g = -g
+        else:  # rare (~1 %): the edge of the layer, or a fresh draw
+            st[0], st[1], st[2], st[3] = s0, s1, s2, s3
+            g = _ziggurat_edge(st, f, layer, (u >> _U64(8)) & _U64(1), g)
+            if g != g:
+                g = _normal(st, k, w, f)
+            s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
+        xi = x[i] + d + sigma * g
         x[i] = xi
         qi = xi if xi > lower[i] else lower[i]
         q[i] = qi
@@ -78,6 +195,7 @@ def predict_pass(x, q, lower, exit_m, d, sigma, noise):
         m = exit_m[i] - xi
         if m < margin:
             margin = m
+    st[0], st[1], st[2], st[3] = s0, s1, s2, s3
     return x_lo, x_hi, q_lo, q_hi, margin
 
 
@@ -161,6 +279,45 @@ def accumulate_and_shift(logw, t, bound, floor, out):
         logw[i] = v
         v -= bound
         out[i] = v if v > floor else floor
+
+
+@njit(refcount=False)
+def systematic_gather(w, keep, u, cum, src_f, src_j, dst_f, dst_j, idx):
+    """Systematic resampling of ``keep`` particles by the weights ``w`` with offset ``u`` in
+    [0, 1), gathered into the spare buffers: ``dst_f[r, :keep] = src_f[r, ancestors]`` for every
+    float row ``r`` and ``dst_j[:keep] = src_j[ancestors]``.
+
+    The same numbers as :func:`pipebot.core.resample.systematic_resample`'s rule: cumulative weights
+    scaled to ``keep`` with the last one clamped to ``keep``, particle ``i`` taken
+    ``ceil(C_i - u) - ceil(C_{i-1} - u)`` times (clipped to [0, keep]); ancestors ascending.
+    ``cum`` (float) and ``idx`` (intp): scratch of the size of ``w``.
+    """
+    n = w.size
+    acc = 0.0
+    for i in range(n):
+        acc += w[i]
+        cum[i] = acc
+    scale = keep / acc
+    prev = 0
+    k = 0
+    for i in range(n):
+        c = math.ceil((cum[i] * scale if i < n - 1 else float(keep)) - u)
+        if c < 0:
+            c = 0
+        elif c > keep:
+            c = keep
+        while prev < c:
+            idx[k] = i
+            k += 1
+            prev += 1
+    for r in range(src_f.shape[0]):
+        src = src_f[r]
+        dst = dst_f[r]
+        for m in range(k):
+            dst[m] = src[idx[m]]
+    for m in range(k):
+        dst_j[m] = src_j[idx[m]]
+    return k
 
 
 @njit_sums
@@ -251,8 +408,9 @@ def compile_all() -> None:
     if _READY:
         return
     f = np.zeros(2)
-    fill_normals(np.random.default_rng(0), f[:1])
-    predict_pass(f.copy(), f.copy(), f, f + 1.0, 0.0, 0.0, f)
+    st = normal_state(np.random.default_rng(0))
+    fill_normals(st, ZIG_K, ZIG_W, ZIG_F, f.copy())
+    predict_pass(f.copy(), f.copy(), f, f + 1.0, 0.0, 0.0, st, ZIG_K, ZIG_W, ZIG_F)
     table_coordinates(f.copy(), f.copy(), f)
     g, r, s = padded_table(np.array([0.0, 1.0]), np.array([1.0, 2.0]))
     hit_exponents(f, g, r, s, 1.0, 1.0, 2.0, f.copy(), True, f.copy())
@@ -261,4 +419,6 @@ def compile_all() -> None:
     weight_sums_and_moments(f, f, f, f, f.copy())
     map_moments(f, f, f, f, f.copy())
     window_mass(f, f, 0.0, 1.0)
+    systematic_gather(f, 2, 0.5, f.copy(), np.zeros((2, 2)), np.zeros(2, dtype=np.intp),
+                      np.zeros((2, 2)), np.zeros(2, dtype=np.intp), np.zeros(2, dtype=np.intp))
     _READY = True

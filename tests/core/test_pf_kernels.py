@@ -49,10 +49,13 @@ def test_predict_pass_moves_and_bounds(table):
     x = np.sort(rng.uniform(3.0, 6.0, n))
     lower = np.full(n, 4.0)
     exit_m = np.full(n, 6.5)
-    noise = rng.standard_normal(n)
+    st = K.normal_state(np.random.default_rng(5))
+    noise = np.empty(n)
+    K.fill_normals(st.copy(), K.ZIG_K, K.ZIG_W, K.ZIG_F, noise)  # the draws predict_pass will make
     x0 = x.copy()
     q = np.empty(n)
-    x_lo, x_hi, q_lo, q_hi, margin = K.predict_pass(x, q, lower, exit_m, 0.02, 0.001, noise)
+    x_lo, x_hi, q_lo, q_hi, margin = K.predict_pass(x, q, lower, exit_m, 0.02, 0.001, st,
+                                                    K.ZIG_K, K.ZIG_W, K.ZIG_F)
     np.testing.assert_allclose(x, x0 + 0.02 + 0.001 * noise, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(q, np.maximum(x, lower))
     assert (x_lo, x_hi, q_lo, q_hi) == (x.min(), x.max(), q.min(), q.max())
@@ -92,14 +95,30 @@ def test_moments_sums_and_window_mass():
     assert np.any(out == -700.0)  # the floor is reached
 
 
-def test_fill_normals_is_a_standard_normal_stream_from_the_generator():
-    a, b = np.empty(200_000), np.empty(200_000)
-    K.fill_normals(np.random.default_rng(9), a)
-    K.fill_normals(np.random.default_rng(9), b)
-    np.testing.assert_array_equal(a, b)  # the same seed, the same draws
-    assert abs(a.mean()) < 0.01 and abs(a.std() - 1.0) < 0.01
-    # tails: P(|N| > 3) = 0.0027
-    assert abs(np.mean(np.abs(a) > 3.0) - 0.0027) < 0.0006
+def test_the_prediction_normals_are_standard_normal_and_seeded():
+    """xoshiro256++ + ziggurat against N(0, 1): moments, tails, Kolmogorov-Smirnov; the same seed
+    gives the same stream, another seed another."""
+    from scipy import stats
+
+    def draws(seed, n):
+        out = np.empty(n)
+        K.fill_normals(K.normal_state(np.random.default_rng(seed)), K.ZIG_K, K.ZIG_W, K.ZIG_F, out)
+        return out
+
+    a = draws(9, 2_000_000)
+    np.testing.assert_array_equal(a[:1000], draws(9, 1000))
+    assert not np.array_equal(a[:1000], draws(10, 1000))
+    n = a.size
+    assert abs(a.mean()) < 4.0 / math.sqrt(n)
+    assert abs(a.var() - 1.0) < 4.0 * math.sqrt(2.0 / n)
+    assert abs(stats.skew(a)) < 4.0 * math.sqrt(6.0 / n)
+    assert abs(stats.kurtosis(a)) < 4.0 * math.sqrt(24.0 / n)
+    for t in (1.0, 2.0, 3.0, 3.7):  # 3.7: beyond the base layer's edge r = 3.654 (the tail path)
+        p = 2.0 * stats.norm.sf(t)
+        assert abs(np.mean(np.abs(a) > t) - p) < 4.0 * math.sqrt(p * (1 - p) / n)
+    assert stats.kstest(a[:500_000], "norm").pvalue > 1e-4
+    # the ziggurat's layers close: each has the same area and the top reaches f(0) = 1
+    assert K.ZIG_F[-1] == 1.0 and K.ZIG_K.dtype == np.uint64
 
 
 def test_weight_sums_and_moments_match_the_separate_passes():
@@ -115,3 +134,25 @@ def test_weight_sums_and_moments_match_the_separate_passes():
     sw, t1, t2, ref_b = K.map_moments(x, anchor, c, w, s_b)
     np.testing.assert_array_equal(s_a, s_b)
     assert (tot, s1, s2, ref) == pytest.approx((sw, t1, t2, ref_b))
+
+
+@pytest.mark.parametrize("keep", [1000, 750, 1])
+def test_systematic_gather_is_the_systematic_resampler(keep):
+    from pipebot.core.resample import systematic_resample
+
+    rng = np.random.default_rng(6)
+    n = 1000
+    w = rng.exponential(1.0, n) ** 3  # uneven weights, some near zero
+    w[::7] = 0.0
+    src_f = rng.normal(size=(3, n))
+    src_j = np.arange(n, dtype=np.intp)
+    dst_f = np.full((3, n), np.nan)
+    dst_j = np.full(n, -1, dtype=np.intp)
+    u = np.random.default_rng(8).random()
+    got = K.systematic_gather(w, keep, u, np.empty(n), src_f, src_j, dst_f, dst_j,
+                              np.empty(n, dtype=np.intp))
+    expect = systematic_resample(w, rng=np.random.default_rng(8), n_samples=keep)
+    assert got == keep
+    np.testing.assert_array_equal(dst_j[:keep], expect)
+    np.testing.assert_array_equal(dst_f[:, :keep], src_f[:, expect])
+    assert np.all(dst_j[keep:] == -1)  # the rest untouched (the injected particles go there)
