@@ -255,7 +255,9 @@ def interval(xp, x, hint):
 def interp_at(xp, fp, j, x):
     """``numpy.interp(x, xp, fp)`` in interval ``j`` from :func:`interval`, with numpy's rules
     (and numbers): ``fp[0]`` left, ``fp[-1]`` at or right of ``xp[-1]``, ``fp[j]`` at ``xp[j]``, the
-    slope from the other end if one end gives NaN."""
+    slope from the other end if one end gives NaN; NaN at NaN."""
+    if x != x:
+        return x
     last = xp.size - 1
     if j < 0:
         return fp[0]

@@ -801,7 +801,8 @@ class ParticleFilter:
         return self._s
 
     def _moments(self) -> None:
-        sw, s1, s2, ref = _k.map_moments(self.x, self._anchor, self._c, self._wu, self._s)
+        sw, _, s1, s2, ref = _k.weight_sums_and_moments(self.x, self._anchor, self._c, self._wu,
+                                                        self._s)
         m1 = s1 / sw
         self._est = (ref + m1, math.sqrt(max(s2 / sw - m1 * m1, 0.0)))
         self._s_valid = True

@@ -321,22 +321,12 @@ def systematic_gather(w, keep, u, cum, src_f, src_j, dst_f, dst_j, idx):
 
 
 @njit_sums
-def sum_and_squares(w):
-    """``(sum w, sum w^2)``."""
-    s = 0.0
-    s2 = 0.0
-    for i in range(w.size):
-        v = w[i]
-        s += v
-        s2 += v * v
-    return s, s2
-
-
-@njit_sums
 def weight_sums_and_moments(x, anchor, c, w, s):
-    """:func:`sum_and_squares` of ``w`` and :func:`map_moments` in one pass.
+    """Map arc lengths ``s = x + c max(A - x, 0)`` into ``s``, and in the same pass the sums of the
+    weights ``w``, of their squares (the ESS) and the weighted moments of ``s``.
 
-    Returns ``(sum w, sum w^2, sum w (s - ref), sum w (s - ref)^2, ref)``.
+    Returns ``(sum w, sum w^2, sum w (s - ref), sum w (s - ref)^2, ref)`` with ``ref`` the first
+    particle's ``s`` (shifted sums: no cancellation however far along the route).
     """
     n = x.size
     ref = 0.0
@@ -358,33 +348,6 @@ def weight_sums_and_moments(x, anchor, c, w, s):
         s1 += wi * dv
         s2 += wi * dv * dv
     return sw, sq, s1, s2, ref
-
-
-@njit_sums
-def map_moments(x, anchor, c, w, s):
-    """Map arc lengths ``s = x + c max(A - x, 0)`` into ``s``, and their weighted moments.
-
-    Returns ``(sum w, sum w (s - ref), sum w (s - ref)^2, ref)`` with ``ref`` the first particle's
-    ``s`` (shifted sums: no cancellation however far along the route).
-    """
-    n = x.size
-    ref = 0.0
-    sw = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    for i in range(n):
-        xi = x[i]
-        gap = anchor[i] - xi
-        si = xi + c[i] * gap if gap > 0.0 else xi
-        s[i] = si
-        if i == 0:
-            ref = si
-        wi = w[i]
-        dv = si - ref
-        sw += wi
-        s1 += wi * dv
-        s2 += wi * dv * dv
-    return sw, s1, s2, ref
 
 
 @njit_sums
@@ -415,9 +378,7 @@ def compile_all() -> None:
     g, r, s = padded_table(np.array([0.0, 1.0]), np.array([1.0, 2.0]))
     hit_exponents(f, g, r, s, 1.0, 1.0, 2.0, f.copy(), True, f.copy())
     accumulate_and_shift(f.copy(), f, 0.0, -700.0, f.copy())
-    sum_and_squares(f)
     weight_sums_and_moments(f, f, f, f, f.copy())
-    map_moments(f, f, f, f, f.copy())
     window_mass(f, f, 0.0, 1.0)
     systematic_gather(f, 2, 0.5, f.copy(), np.zeros((2, 2)), np.zeros(2, dtype=np.intp),
                       np.zeros((2, 2)), np.zeros(2, dtype=np.intp), np.zeros(2, dtype=np.intp))

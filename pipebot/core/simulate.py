@@ -26,7 +26,6 @@ change the process noise.
 
 from __future__ import annotations
 
-import bisect
 import hashlib
 import math
 import time
@@ -37,7 +36,15 @@ import numpy as np
 from pipebot import __version__
 from pipebot.core import metrics
 from pipebot.core.control import Phase1, Phase2, Stop
-from pipebot.core.drive import Event, MotionStepper, initial_motion_state, make_motion_model
+from pipebot.core.drive import (
+    Event,
+    MotionStepper,
+    initial_motion_state,
+    interp_at,
+    interval,
+    make_motion_model,
+    ranger_reading,
+)
 from pipebot.core.drive import settling_time_s as drive_settling_time_s
 from pipebot.core.dynamics import X
 from pipebot.core.pf import ParticleFilter, approach_window
@@ -80,101 +87,6 @@ _ANGLE1, _ANGLE2, _ANGLE3 = int(X.ANGLE1), int(X.ANGLE2), int(X.ANGLE3)
 RANGER_DRAW_BLOCK = 256  # readings whose ranger noise is drawn at once (a Generator call costs ~1 us)
 NOISE_BLOCK_READINGS = 64  # reading periods of gyro noise drawn at once
 BATCH_READINGS = 32  # reading periods run in one compiled call on straight pipe (_batch_step)
-
-
-def _measure(params, distance_m: float, normal: float, u: float, spurious01: float,
-             dropout01: float) -> float:
-    """One ranger reading for a geometric echo distance (scalar form of RangerModel.measure).
-
-    The draws are given: a standard normal (noise), and three uniforms on [0, 1) (spurious or
-    not, the spurious reading, dropout or not), as :meth:`pipebot.core.sensors.RangerModel.measure`
-    uses them, which gives the same reading from the same draws.
-    """
-    per_m, zmin, zmax, noise, res, p_spur, p_drop = params
-    clean = distance_m * per_m
-    if not clean < zmax:  # also NaN/inf: no echo
-        clean = zmax
-    if clean < zmin:
-        clean = zmin
-    z = clean + noise * normal
-    if u < p_spur:
-        z = zmin + (zmax - zmin) * spurious01
-    if res > 0:
-        z = round(z / res) * res
-    z = min(max(z, zmin), zmax)
-    if (clean >= zmax and u >= p_spur) or dropout01 < p_drop:
-        z = zmax
-    return z
-
-
-class _ScalarInterp:
-    """``numpy.interp`` at one point at a time on Python floats, equal to it bit for bit.
-
-    Several ordinates ``fp`` (rows) may share the abscissae ``xp`` (one row per ranger). The robot
-    moves a few centimetres between readings, so the interval found last is tried first (then a
-    bisection). NumPy's rules are kept: ``fp[0]`` left of ``xp[0]``, ``fp[-1]`` at or right of
-    ``xp[-1]``, ``fp[j]`` exactly at ``xp[j]``, the slope from the other end if one end gives NaN.
-
-    Parameters
-    ----------
-    xp : array_like
-        Increasing abscissae, shape (n,), n >= 1 (repeated values allowed, as for numpy.interp).
-    fp : array_like
-        Ordinates, shape (n,) or (m, n).
-    """
-
-    __slots__ = ("_fp", "_j", "_last", "_xp")
-
-    def __init__(self, xp, fp):
-        xp = np.asarray(xp, dtype=float)
-        fp = np.asarray(fp, dtype=float)
-        fp2 = fp.reshape(1, -1) if fp.ndim == 1 else fp
-        if xp.ndim != 1 or xp.size < 1 or fp2.ndim != 2 or fp2.shape[1] != xp.size:
-            raise ValueError(f"need xp of shape (n,), n >= 1, and fp of shape (n,) or (m, n), "
-                             f"got {xp.shape} and {fp.shape}")
-        self._xp = xp.tolist()
-        self._fp = [row.tolist() for row in fp2]
-        self._last = xp.size - 1
-        self._j = -1
-
-    def locate(self, x: float) -> int:
-        """Interval index ``j``: ``xp[j] <= x < xp[j + 1]``; -1 left of ``xp[0]``, n - 1 from ``xp[-1]``."""
-        xp = self._xp
-        j = self._j
-        if 0 <= j < self._last and xp[j] <= x < xp[j + 1]:
-            return j
-        j = bisect.bisect_right(xp, x) - 1
-        self._j = j
-        return j
-
-    def value(self, j: int, x: float, row: int = 0) -> float:
-        """The interpolant of row ``row`` at ``x`` in interval ``j`` (from :meth:`locate`)."""
-        fp = self._fp[row]
-        if j < 0:
-            return fp[0]
-        if j >= self._last:
-            return fp[self._last]
-        xp = self._xp
-        x0 = xp[j]
-        y0 = fp[j]
-        if x0 == x:
-            return y0
-        y1 = fp[j + 1]
-        x1 = xp[j + 1]
-        slope = (y1 - y0) / (x1 - x0)
-        out = slope * (x - x0) + y0
-        if out != out:  # NaN one way: try from the other end
-            out = slope * (x - x1) + y1
-            if out != out and y0 == y1:
-                out = y0
-        return out
-
-    def __call__(self, x: float, row: int = 0) -> float:
-        """``numpy.interp(x, xp, fp[row])`` for a scalar ``x``."""
-        x = float(x)
-        if x != x:
-            return x
-        return self.value(self.locate(x), x, row)
 
 
 @dataclass(frozen=True)
@@ -274,17 +186,22 @@ class Simulation:
                        np.zeros((nb, self.stepper.volts.size)))
         self._b_grid = np.ascontiguousarray(self.truth_table.s_m, dtype=float)
         self._b_rows = np.ascontiguousarray(self.truth_table.range_m[:len(self.rangers)], dtype=float)
-        self._ranger_params = [(r.reading_per_metre, r.min_range_m, r.max_range_m, r.noise_std_m,
-                                r.resolution_m, r.spurious_prob, r.dropout_prob) for r in self.rangers]
-        self._b_rpar = np.array(self._ranger_params, dtype=float).reshape(len(self.rangers), 7)
+        ranger_params = [(r.reading_per_metre, r.min_range_m, r.max_range_m, r.noise_std_m,
+                          r.resolution_m, r.spurious_prob, r.dropout_prob) for r in self.rangers]
+        self._b_rpar = np.array(ranger_params, dtype=float).reshape(len(self.rangers), 7)
         if self._batch:  # compile (or load) the batched kernel before the clock too: zero readings
             self.stepper.run_readings(Phase1(ctl.speed_m_per_s).as_array(), self.period_ticks, 0,
                                       self.rng_plant, (self._b_counts, 1.0, 1.0, self._b_grid,
                                                        self._b_rows, self._b_rpar,
                                                        self._draws_arr[:0]), self._b_out)
         # scalar look-ups of the loop on Python floats (numpy.interp's numbers, without its overhead)
-        self._truth_ranges = _ScalarInterp(self.truth_table.s_m, self.truth_table.range_m[:len(self.rangers)])
-        self._truth_to_map = _ScalarInterp(self.world.truth_breaks_m, self.world.map_breaks_m)
+        # the same compiled look-ups and ranger model as the batched path (drive.interval,
+        # interp_at, ranger_reading), called one reading at a time; _j_*: the last intervals found
+        self._ranger_rows = list(zip(self._b_rows, self._b_rpar, strict=True))
+        self._truth_breaks = np.ascontiguousarray(self.world.truth_breaks_m, dtype=float)
+        self._map_breaks = np.ascontiguousarray(self.world.map_breaks_m, dtype=float)
+        self._j_range = -1
+        self._j_map = -1
         self._n_readings = 0
         # per reading: (odometry increment, readings, approach windows queried)
         self.filter_inputs: list[tuple[float, np.ndarray, list]] | None = \
@@ -440,8 +357,8 @@ class Simulation:
         the run ends, after reading ``r`` of the batch, the plant is set back to its state after
         ``r`` (kept per reading) and the gyro noise of the rest is handed out again, so nothing
         that happened in the discarded tail counts. The encoders and rangers are read in the
-        compiled code (:func:`pipebot.core.drive.ranger_reading`, the same numbers as
-        :func:`_measure`); slip bursts, the filter, the supervisor and the outcome checks run here,
+        compiled code (:func:`pipebot.core.drive.ranger_reading`, as the per-reading path does with
+        the same draws); slip bursts, the filter, the supervisor and the outcome checks run here,
         in order, on each reading's state.
         """
         if self._draw_at >= len(self._draws):
@@ -522,20 +439,20 @@ class Simulation:
             xl = x.tolist()
         # Rangers read the truth geometry.
         s_true = xl[_S]
-        look = self._truth_ranges
-        j = look.locate(s_true)
+        grid = self._b_grid
+        j = self._j_range = interval(grid, s_true, self._j_range)
         z = self._z
         if self._draw_at >= len(self._draws):
             self._draw_ranger_noise()
         draws = self._draws[self._draw_at]
         self._draw_at += 1
         expected0 = 0.0
-        for i, r in enumerate(self._ranger_params):
-            e = look.value(j, s_true, i)
+        for i, (row, par) in enumerate(self._ranger_rows):
+            e = interp_at(grid, row, j, s_true)
             if i == 0:
                 expected0 = e
             normal, u, spur01, drop01 = draws[i]
-            z[i] = _measure(r, e, normal, u, spur01, drop01)
+            z[i] = ranger_reading(par, e, normal, u, spur01, drop01)
         self._decide(delta, xl, expected0)
 
     def _decide(self, delta: float, xl: list[float], expected0: float) -> None:
@@ -668,7 +585,9 @@ class Simulation:
             self._fail("battery_empty", "the battery is empty")
             return
         mean, std = self._est
-        err = abs(mean - self._truth_to_map(xl[_S]))
+        s_true = xl[_S]
+        self._j_map = interval(self._truth_breaks, s_true, self._j_map)
+        err = abs(mean - interp_at(self._truth_breaks, self._map_breaks, self._j_map, s_true))
         if err > max(LOST_ERROR_M, 4.0 * std):  # the truth is outside the robot's belief
             if self._lost_since_tick is None:
                 self._lost_since_tick = self.tick

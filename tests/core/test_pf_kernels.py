@@ -73,7 +73,7 @@ def test_moments_sums_and_window_mass():
     c = rng.normal(0.0, 0.03, n)
     w = rng.uniform(0.0, 2.0, n)
     s = np.empty(n)
-    sw, s1, s2, ref = K.map_moments(x, anchor, c, w, s)
+    sw, sq, s1, s2, ref = K.weight_sums_and_moments(x, anchor, c, w, s)
     expect = x + c * np.maximum(anchor - x, 0.0)
     np.testing.assert_allclose(s, expect, rtol=0, atol=1e-12)
     mean = np.average(expect, weights=w)
@@ -81,8 +81,7 @@ def test_moments_sums_and_window_mass():
     assert sw == pytest.approx(w.sum())
     assert ref + s1 / sw == pytest.approx(mean, abs=1e-10)
     assert s2 / sw - (s1 / sw) ** 2 == pytest.approx(var, rel=1e-8)
-    tot, sq = K.sum_and_squares(w)
-    assert tot == pytest.approx(w.sum()) and sq == pytest.approx(np.dot(w, w))
+    assert sq == pytest.approx(np.dot(w, w))
     lo, hi = 999.9, 1000.1
     assert K.window_mass(s, w, lo, hi) == pytest.approx(w[(s >= lo) & (s <= hi)].sum())
     logw = np.log(w + 1e-300) - 695.0
@@ -119,21 +118,6 @@ def test_the_prediction_normals_are_standard_normal_and_seeded():
     assert stats.kstest(a[:500_000], "norm").pvalue > 1e-4
     # the ziggurat's layers close: each has the same area and the top reaches f(0) = 1
     assert K.ZIG_F[-1] == 1.0 and K.ZIG_K.dtype == np.uint64
-
-
-def test_weight_sums_and_moments_match_the_separate_passes():
-    rng = np.random.default_rng(4)
-    n = 1500
-    x = 500.0 + rng.uniform(-1.0, 1.0, n)
-    anchor = np.full(n, 500.5)
-    c = rng.normal(0.0, 0.03, n)
-    w = rng.uniform(0.0, 1.0, n)
-    s_a, s_b = np.empty(n), np.empty(n)
-    tot, sq, s1, s2, ref = K.weight_sums_and_moments(x, anchor, c, w, s_a)
-    assert (tot, sq) == pytest.approx(K.sum_and_squares(w))
-    sw, t1, t2, ref_b = K.map_moments(x, anchor, c, w, s_b)
-    np.testing.assert_array_equal(s_a, s_b)
-    assert (tot, s1, s2, ref) == pytest.approx((sw, t1, t2, ref_b))
 
 
 @pytest.mark.parametrize("keep", [1000, 750, 1])

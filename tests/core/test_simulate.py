@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from pipebot.core.drive import interp_at, interval, ranger_reading
 from pipebot.core.sensors import RangerModel
-from pipebot.core.simulate import COLUMNS, Simulation, _measure, _ScalarInterp
+from pipebot.core.simulate import COLUMNS, Simulation
 from pipebot.io.mission_file import load_mission, load_mission_text, plan_loaded
 
 from ..conftest import MISSIONS
@@ -82,7 +83,7 @@ def test_scalar_measurement_matches_the_ranger_model(spur, drop):
     rng = np.random.default_rng(11)
 
     class Given:
-        """Hands RangerModel.measure the draws given to _measure, in the order it asks."""
+        """Hands RangerModel.measure the draws given to ranger_reading, in the order it asks."""
 
         def __init__(self, normal, u, spurious01, dropout01):
             self.normal, self.u, self.spur, self.drop = normal, u, spurious01, dropout01
@@ -99,7 +100,7 @@ def test_scalar_measurement_matches_the_ranger_model(spur, drop):
 
     for d in np.r_[np.linspace(0.0, 5.0, 60), np.inf]:
         normal, u, sp, dr = float(rng.standard_normal()), *rng.random(3).tolist()
-        got = _measure(params, float(d), normal, u, sp, dr)
+        got = ranger_reading(np.array(params), float(d), normal, u, sp, dr)
         assert got == pytest.approx(float(model.measure(d, rng=Given(normal, u, sp, dr))[0]), abs=1e-12)
 
 
@@ -219,25 +220,25 @@ def test_an_elbow_the_ranger_cannot_see_is_felt():
         assert abs(s["switch_errors_m"][0]) < 0.05
 
 
-def test_scalar_interp_is_numpy_interp_bit_for_bit():
+def test_scalar_lookups_are_numpy_interp_bit_for_bit():
+    """drive.interval + interp_at (the loop's look-ups, per reading and in the batched kernel)."""
     rng = np.random.default_rng(0)
     xp = np.cumsum(rng.uniform(0.001, 0.05, 400))
     xp[50:53] = xp[50]  # repeated abscissae, as numpy.interp allows
     fp = np.vstack([rng.normal(1.0, 0.5, xp.size), rng.uniform(0.0, 4.0, xp.size)])
     fp[1, 100:104] = np.inf  # no echo: inf plateaus
-    look = _ScalarInterp(xp, fp)
     pts = np.concatenate([rng.uniform(xp[0] - 0.5, xp[-1] + 0.5, 3000), xp, [xp[0], xp[-1], xp[50]]])
-    walk = np.cumsum(rng.uniform(0.0, 0.02, 2000))  # small steps, as the robot moves: the cached interval
+    walk = np.cumsum(rng.uniform(0.0, 0.02, 2000))  # small steps, as the robot moves: the hint
+    j = -1
     for x in np.concatenate([pts, walk]):
+        j = interval(xp, float(x), j)
         for row in (0, 1):
             want = np.interp(x, xp, fp[row])
-            got = look(float(x), row)
+            got = interp_at(xp, fp[row], j, float(x))
             assert got == want or (math.isnan(got) and math.isnan(want)), (x, row, got, want)
-    assert math.isnan(look(math.nan))
-    one = _ScalarInterp([2.0], [5.0])
-    assert [one(v) for v in (1.0, 2.0, 3.0)] == [5.0, 5.0, 5.0]
-    with pytest.raises(ValueError, match="xp"):
-        _ScalarInterp([0.0, 1.0], [1.0, 2.0, 3.0])
+    assert math.isnan(interp_at(xp, fp[0], interval(xp, math.nan, 5), math.nan))
+    one = np.array([2.0])
+    assert [interp_at(one, np.array([5.0]), interval(one, v, -1), v) for v in (1.0, 2.0, 3.0)] == [5.0] * 3
 
 
 def test_derived_columns_equal_the_direct_computation():
