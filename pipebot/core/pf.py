@@ -147,14 +147,6 @@ class MixtureLikelihood:
         sd = self.sigma_m if self.is_no_echo(z) else math.hypot(self.sigma_m, noise_std_m)
         return math.log(wh / (sd * math.sqrt(2.0 * math.pi)) + self.floor(z))
 
-    def log_likelihood_one(self, expected_m: float, z: float) -> float:
-        """``log p(z | r)`` for one expected reading (scalar form of :meth:`log_likelihood`)."""
-        wh, ws, _, _ = self.weights
-        r = float(expected_m)
-        hit = wh * math.exp(-0.5 * ((z - r) / self.sigma_m) ** 2) / (self.sigma_m * math.sqrt(2 * math.pi))
-        short = ws / max(r, 1e-12) if r > z else 0.0
-        return math.log(hit + short + self.floor(z))
-
     def log_likelihood(self, expected_m, z: float) -> np.ndarray:
         """``log p(z | r)`` for expected readings ``expected_m`` (reference implementation)."""
         r = np.asarray(expected_m, dtype=float)
