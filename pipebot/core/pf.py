@@ -601,7 +601,9 @@ class ParticleFilter:
         short = not no_echo  # a nearer echo than expected is possible
         # t = b - (a (r - z))^2 and t2 = a r where a r > a z (else inf), r read from the table at q
         grid, row, slope = self._padded[k]
-        _k.hit_exponents(self._q, grid, row, slope, tm.scale * z, b, b - _EXP_FLOOR, t, short, t2)
+        q_lo, q_hi = self._q_range  # (set by the update before any reading is weighed)
+        _k.hit_exponents(self._q, grid, row, slope, tm.scale * z, b, b - _EXP_FLOOR, t, short, t2,
+                         q_lo, q_hi)
         np.exp(t, out=t)
         if short:
             np.divide(tm.short_echo, t2, out=t2)

@@ -170,10 +170,9 @@ def predict_pass(x, q, lower, exit_m, d, sigma, st, k, w, f):
         s3 = (s3 << _U64(45)) | (s3 >> _U64(19))
         layer = u & _U64(0xFF)
         a = (u >> _U64(9)) & _U64(0xFFFFFFFFFFFFF)
-        g = np.float64(a) * w[layer]
+        g = np.float64(np.int64(a)) * w[layer]  # (a < 2^52: the signed conversion is exact)
         if a < k[layer]:
-            if (u >> _U64(8)) & _U64(1):
-                g = -g
+            g *= 1.0 - 2.0 * np.float64(np.int64((u >> _U64(8)) & _U64(1)))  # the sign, no branch
         else:  # rare (~1 %): the edge of the layer, or a fresh draw
             st[0], st[1], st[2], st[3] = s0, s1, s2, s3
             g = _ziggurat_edge(st, f, layer, (u >> _U64(8)) & _U64(1), g)
@@ -241,15 +240,72 @@ def padded_table(grid, row):
     return g, r, cell_slopes(g, r)
 
 
+HINGE_KNOTS = 4  # a cloud over at most this many grid points is read by the hinge form
+
+
 @njit(refcount=False)
-def hit_exponents(q, grid, row, slope, zs, b, cap, t, short, t2):
+def hit_exponents(q, grid, row, slope, zs, b, cap, t, short, t2, q_lo, q_hi):
     """``t = b - min((row(q) - zs)^2, cap)``; if ``short``, ``t2 = row(q)`` where ``row(q) > zs``
     (a nearer echo than expected is possible), else ``inf`` (numpy then divides, vectorised).
 
-    ``grid, row, slope``: the scaled table (``a r``) from :func:`padded_table`, linear in between.
-    The search walks from the previous particle's cell: particles are kept nearly sorted, so it
-    moves by at most a cell; a particle farther away is found by bisection.
+    ``grid, row, slope``: the scaled table (``a r``) from :func:`padded_table`, linear in between;
+    ``q_lo, q_hi``: bounds of ``q``. A cloud that spans at most :data:`HINGE_KNOTS` grid points
+    (a localised belief: the common case) is read in a branch-free, vectorised pass
+    (:func:`_hit_hinge`); a wider one by a walk from cell to cell (:func:`_hit_walk`).
     """
+    p0 = _cell(grid, q_lo)
+    p1 = _cell(grid, q_hi)
+    if p1 - p0 <= HINGE_KNOTS:
+        _hit_hinge(q, grid, row, slope, zs, b, cap, t, short, t2, p0, p1)
+    else:
+        _hit_walk(q, grid, row, slope, zs, b, cap, t, short, t2)
+
+
+@njit(refcount=False)
+def _knot(grid, row, slope, p1, m):
+    """``(g, d, c)`` of grid point ``m`` for :func:`_hit_hinge`: where the slope changes by ``d``
+    and the table steps by ``c`` (a located jump, or rounding); ``(inf, 0, 0)`` past ``p1``."""
+    if m > p1:
+        return math.inf, 0.0, 0.0
+    gm = grid[m]
+    step = row[m] - (row[m - 1] + (gm - grid[m - 1]) * slope[m - 1])
+    return gm, slope[m] - slope[m - 1], step
+
+
+@njit(refcount=False)
+def _hit_hinge(q, grid, row, slope, zs, b, cap, t, short, t2, p0, p1):
+    """:func:`hit_exponents` for ``q`` within cells ``p0 .. p1`` (``p1 - p0 <= 4``).
+
+    The piecewise-linear table there, written without a search: ``row(q) = row[p0] + (q - g_p0)
+    slope[p0] + sum_m (d_m max(q - g_m, 0) + c_m [q >= g_m])`` over its grid points
+    ``m = p0 + 1 .. p1`` (:func:`_knot`); the same cell rule as the walk (``g_m`` belongs to the
+    cell it starts), equal to it up to rounding (~1e-13 of the scaled range).
+    """
+    r0 = row[p0]
+    g0 = grid[p0]
+    s0 = slope[p0]
+    g1, d1, c1 = _knot(grid, row, slope, p1, p0 + 1)
+    g2, d2, c2 = _knot(grid, row, slope, p1, p0 + 2)
+    g3, d3, c3 = _knot(grid, row, slope, p1, p0 + 3)
+    g4, d4, c4 = _knot(grid, row, slope, p1, p0 + 4)
+    for i in range(q.size):
+        qi = q[i]
+        r = r0 + (qi - g0) * s0
+        r += d1 * max(qi - g1, 0.0) + (c1 if qi >= g1 else 0.0)
+        r += d2 * max(qi - g2, 0.0) + (c2 if qi >= g2 else 0.0)
+        r += d3 * max(qi - g3, 0.0) + (c3 if qi >= g3 else 0.0)
+        r += d4 * max(qi - g4, 0.0) + (c4 if qi >= g4 else 0.0)
+        e = r - zs
+        t[i] = b - min(e * e, cap)
+        if short:
+            t2[i] = r if r > zs else math.inf
+
+
+@njit(refcount=False)
+def _hit_walk(q, grid, row, slope, zs, b, cap, t, short, t2):
+    """:func:`hit_exponents` for any ``q``: the search walks from the previous particle's cell
+    (particles are kept nearly sorted, so it moves by at most a cell); a particle farther away is
+    found by bisection."""
     j = 1
     floor = b - cap
     for i in range(q.size):
@@ -376,7 +432,7 @@ def compile_all() -> None:
     predict_pass(f.copy(), f.copy(), f, f + 1.0, 0.0, 0.0, st, ZIG_K, ZIG_W, ZIG_F)
     table_coordinates(f.copy(), f.copy(), f)
     g, r, s = padded_table(np.array([0.0, 1.0]), np.array([1.0, 2.0]))
-    hit_exponents(f, g, r, s, 1.0, 1.0, 2.0, f.copy(), True, f.copy())
+    hit_exponents(f, g, r, s, 1.0, 1.0, 2.0, f.copy(), True, f.copy(), 0.0, 0.0)
     accumulate_and_shift(f.copy(), f, 0.0, -700.0, f.copy())
     weight_sums_and_moments(f, f, f, f, f.copy())
     window_mass(f, f, 0.0, 1.0)

@@ -34,13 +34,37 @@ def test_hit_exponents_match_numpy_interp(table, order):
     pg, pr, ps = K.padded_table(grid, row)
     zs, b, cap = 80.0, 7.5, 707.5
     t, t2 = np.empty(q.size), np.full(q.size, -1.0)
-    K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, True, t2)
+    K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, True, t2, q.min(), q.max())
     r = np.interp(q, grid, row)
     np.testing.assert_allclose(t, b - np.minimum((r - zs) ** 2, cap), rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(t2, np.where(r > zs, r, math.inf), rtol=1e-12)
     t3 = np.full(q.size, -1.0)
-    K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, False, t3)
+    K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, False, t3, q.min(), q.max())
     assert np.all(t3 == -1.0)  # no short term asked: untouched
+
+
+@pytest.mark.parametrize("lo, hi", [(5.0, 5.02), (5.025, 5.04), (5.029, 5.0312), (5.0305, 5.0307), (4.7, 4.83),
+                                    (-1.0, 0.2), (19.6, 21.0), (7.2, 7.3), (5.0305, 5.0305)])
+def test_hinge_form_equals_walk_near_knots_and_jumps(table, lo, hi):
+    # a cloud over few grid points (read without a search), with particles exactly on grid points,
+    # across the located jump and beyond the ends: the same values as the walk, and as np.interp
+    grid, row = table
+    rng = np.random.default_rng(4)
+    q = np.sort(np.r_[rng.uniform(lo, hi, 3000), grid[(grid >= lo) & (grid <= hi)], lo, hi])
+    pg, pr, ps = K.padded_table(grid, row)
+    assert K._cell(pg, q.max()) - K._cell(pg, q.min()) <= K.HINGE_KNOTS  # the hinge path
+    zs, b, cap = 80.0, 7.5, 707.5
+    th, th2, tw, tw2 = (np.empty(q.size) for _ in range(4))
+    K._hit_hinge(q, pg, pr, ps, zs, b, cap, th, True, th2, K._cell(pg, q.min()), K._cell(pg, q.max()))
+    K.hit_exponents(q, pg, pr, ps, zs, b, cap, tw, True, tw2, q.min(), q.max())
+    np.testing.assert_array_equal(th, tw)  # hit_exponents took the hinge path
+    K._hit_walk(q, pg, pr, ps, zs, b, cap, tw, True, tw2)
+    np.testing.assert_allclose(th, tw, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(np.isinf(th2), np.isinf(tw2))
+    fin = np.isfinite(tw2)
+    np.testing.assert_allclose(th2[fin], tw2[fin], rtol=1e-13, atol=1e-12)
+    r = np.interp(q, grid, row)
+    np.testing.assert_allclose(th2[fin], r[fin], rtol=1e-13, atol=1e-12)
 
 
 def test_predict_pass_moves_and_bounds(table):
