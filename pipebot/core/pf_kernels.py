@@ -249,9 +249,12 @@ def hit_exponents(q, grid, row, slope, zs, b, cap, t, short, t2, q_lo, q_hi):
     (a nearer echo than expected is possible), else ``inf`` (numpy then divides, vectorised).
 
     ``grid, row, slope``: the scaled table (``a r``) from :func:`padded_table`, linear in between;
-    ``q_lo, q_hi``: bounds of ``q``. A cloud that spans at most :data:`HINGE_KNOTS` grid points
-    (a localised belief: the common case) is read in a branch-free, vectorised pass
-    (:func:`_hit_hinge`); a wider one by a walk from cell to cell (:func:`_hit_walk`).
+    ``q_lo, q_hi``: bounds of ``q`` (true bounds: values outside them are read wrongly). A cloud
+    that spans at most :data:`HINGE_KNOTS` grid points (a localised belief; 2-3x faster than the walk at N = 10^4)
+    is read in a branch-free, vectorised pass (:func:`_hit_hinge`); a wider one by a walk from
+    cell to cell (:func:`_hit_walk`). (Measured shares of the hinge path: the benchmark's
+    problem, every update once converged; the tests' harness 84 % of the weighings; the 1 km
+    reference mission 19 %, where the belief is often still wide when a fitting's echoes begin.)
     """
     p0 = _cell(grid, q_lo)
     p1 = _cell(grid, q_hi)
@@ -288,6 +291,7 @@ def _hit_hinge(q, grid, row, slope, zs, b, cap, t, short, t2, p0, p1):
     g2, d2, c2 = _knot(grid, row, slope, p1, p0 + 2)
     g3, d3, c3 = _knot(grid, row, slope, p1, p0 + 3)
     g4, d4, c4 = _knot(grid, row, slope, p1, p0 + 4)
+    floor = b - cap
     for i in range(q.size):
         qi = q[i]
         r = r0 + (qi - g0) * s0
@@ -296,7 +300,8 @@ def _hit_hinge(q, grid, row, slope, zs, b, cap, t, short, t2, p0, p1):
         r += d3 * max(qi - g3, 0.0) + (c3 if qi >= g3 else 0.0)
         r += d4 * max(qi - g4, 0.0) + (c4 if qi >= g4 else 0.0)
         e = r - zs
-        t[i] = b - min(e * e, cap)
+        e *= e
+        t[i] = b - e if e < cap else floor  # (NaN, from a non-finite q: the floor, as the walk)
         if short:
             t2[i] = r if r > zs else math.inf
 

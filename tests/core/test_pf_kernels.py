@@ -67,6 +67,29 @@ def test_hinge_form_equals_walk_near_knots_and_jumps(table, lo, hi):
     np.testing.assert_allclose(th2[fin], r[fin], rtol=1e-13, atol=1e-12)
 
 
+def test_hinge_form_with_zero_width_cells_and_past_the_end():
+    # a table with duplicated grid points (a step, as where a fitting's echo starts) and a cloud
+    # running from inside it past its last point; a non-finite q gets the floor, as in the walk
+    grid = np.array([0.0, 1.0, 1.0, 1.5, 2.0, 2.0, 2.0, 2.5])
+    row = np.array([3.0, 2.0, 4.0, 3.5, 3.0, 1.0, 2.0, 2.5])
+    pg, pr, ps = K.padded_table(grid, row)
+    zs, b, cap = 2.2, 7.5, 707.5
+    for lo, hi in [(0.5, 1.4), (0.99, 1.01), (1.9, 2.6), (1.5, 9.0), (2.4, 40.0)]:
+        q = np.sort(np.r_[np.linspace(lo, hi, 501), grid[(grid >= lo) & (grid <= hi)]])
+        assert K._cell(pg, hi) - K._cell(pg, lo) <= K.HINGE_KNOTS
+        t, t2, tw, tw2 = (np.empty(q.size) for _ in range(4))
+        K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, True, t2, q.min(), q.max())
+        K._hit_walk(q, pg, pr, ps, zs, b, cap, tw, True, tw2)
+        np.testing.assert_allclose(t, tw, rtol=0, atol=1e-12)
+        # np.interp takes the last of duplicated points from the right: so do both
+        r = np.interp(q, grid, row)
+        np.testing.assert_allclose(t, b - np.minimum((r - zs) ** 2, cap), rtol=0, atol=1e-12)
+    q = np.array([0.5, np.nan, 0.7])
+    t, t2 = np.empty(3), np.empty(3)
+    K.hit_exponents(q, pg, pr, ps, zs, b, cap, t, True, t2, 0.5, 0.7)
+    assert t[1] == b - cap and np.isfinite(t).all()
+
+
 def test_predict_pass_moves_and_bounds(table):
     rng = np.random.default_rng(2)
     n = 1000
