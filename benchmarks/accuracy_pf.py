@@ -15,11 +15,13 @@ straights +-5 %, HC-SR04 in air at 16 Hz, 0.1 m/s, N = 1000), more seeds than th
   next entry and the coast to the first place where the map's table has an echo;
 - ``switch_200``: the slow test's 200 runs (10 map-error draws x 20 seeds, a 17 m route).
 
-Prints JSON. Run from the repository's root: ``python benchmarks/accuracy_pf.py`` (~1 min).
+Prints JSON. Run from the repository's root: ``python benchmarks/accuracy_pf.py`` (~1 min);
+``--sweep-particles 10000`` runs the kidnap sweep with more particles (sampling misses vanish).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -43,6 +45,10 @@ def _entry_errors(scene, world, out, k0, to_m):
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sweep-particles", type=int, default=1000,
+                    help="particles in the kidnap sweep (the rest: 1000, as the tests)")
+    args = ap.parse_args()
     scene = Scene(_plan())
     res = {}
     maxerr, wrong, windows = [], 0, 0
@@ -93,7 +99,7 @@ def main() -> None:
             for w in range(4):
                 world, tt = scene.world(40 + w)
                 o = drive(scene, world, tt, seed=500 + w + 10 * k0, kidnap=(k0, to_m),
-                          track_windows=False)
+                          track_windows=False, n=args.sweep_particles)
                 if abs(o["s_true"][k0 - 1] - to_m) < 1.0:
                     continue  # not a kidnap
                 first, second = _entry_errors(scene, world, o, k0, to_m)
@@ -108,7 +114,7 @@ def main() -> None:
                 if second is not None:
                     row["second_reached"] += 1
                     row["second"] += second < TOL_M
-    res["kidnap_sweep"] = sweep
+    res["kidnap_sweep"] = {"particles": args.sweep_particles, **sweep}
 
     sc = Scene(_plan(4.0, 4.0, 4.0, 3.8))
     n_cfg = len(sc.plan.route.ct)
