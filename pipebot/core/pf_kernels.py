@@ -84,8 +84,8 @@ def normal_state(rng) -> np.ndarray:
 
 
 @njit(inline=True, refcount=False)
-def _next_u64(st):
-    s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
+def _xoshiro(s0, s1, s2, s3):
+    """One xoshiro256++ step on a state held in locals: ``(output, s0, s1, s2, s3)``."""
     t0 = s0 + s3
     out = ((t0 << _U64(23)) | (t0 >> _U64(41))) + s0
     t = s1 << _U64(17)
@@ -94,7 +94,12 @@ def _next_u64(st):
     s1 ^= s2
     s0 ^= s3
     s2 ^= t
-    st[0], st[1], st[2], st[3] = s0, s1, s2, (s3 << _U64(45)) | (s3 >> _U64(19))
+    return out, s0, s1, s2, (s3 << _U64(45)) | (s3 >> _U64(19))
+
+
+@njit(inline=True, refcount=False)
+def _next_u64(st):
+    out, st[0], st[1], st[2], st[3] = _xoshiro(st[0], st[1], st[2], st[3])
     return out
 
 
@@ -159,15 +164,7 @@ def predict_pass(x, q, lower, exit_m, d, sigma, st, k, w, f):
     s0, s1, s2, s3 = st[0], st[1], st[2], st[3]
     for i in range(n):
         # xoshiro256++ step and the ziggurat's fast test, on local state
-        t0 = s0 + s3
-        u = ((t0 << _U64(23)) | (t0 >> _U64(41))) + s0
-        t = s1 << _U64(17)
-        s2 ^= s0
-        s3 ^= s1
-        s1 ^= s2
-        s0 ^= s3
-        s2 ^= t
-        s3 = (s3 << _U64(45)) | (s3 >> _U64(19))
+        u, s0, s1, s2, s3 = _xoshiro(s0, s1, s2, s3)
         layer = u & _U64(0xFF)
         a = (u >> _U64(9)) & _U64(0xFFFFFFFFFFFFF)
         g = np.float64(np.int64(a)) * w[layer]  # (a < 2^52: the signed conversion is exact)
