@@ -29,7 +29,14 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.core.test_pf import TOL_M, Scene, _plan, drive, visible_mask  # noqa: E402
+from tests.core.test_pf import (  # noqa: E402
+    TOL_M,
+    Scene,
+    _plan,
+    drive,
+    switch_runs,
+    visible_mask,
+)
 
 
 def _entry_errors(scene, world, out, k0, to_m):
@@ -116,18 +123,7 @@ def main() -> None:
                     row["second"] += second < TOL_M
     res["kidnap_sweep"] = {"particles": args.sweep_particles, **sweep}
 
-    sc = Scene(_plan(4.0, 4.0, 4.0, 3.8))
-    n_cfg = len(sc.plan.route.ct)
-    ok, errors = 0, []
-    for w in range(10):
-        world, tt = sc.world(100 + w)
-        for r in range(20):
-            o = drive(sc, world, tt, seed=20 * w + r, track_windows=False, supervise=True,
-                      record=False)
-            got = dict(o["switches"])
-            errs = [o["s_map"][got[j]] - o["windows"][j][0] for j in range(n_cfg) if j in got]
-            errors.extend(errs)
-            ok += len(errs) == n_cfg and max(abs(e) for e in errs) < TOL_M
+    ok, errors = switch_runs()
     e = np.asarray(errors)
     res["switch_200"] = {"runs_all_within_5cm": int(ok), "runs": 200, "switches": int(e.size),
                          "mean_mm": round(1e3 * float(e.mean()), 1),

@@ -391,21 +391,29 @@ def test_particles_before_their_stretch_read_the_table_at_its_start(scene):
 # ----------------------------------------------------------------------------- Monte Carlo
 
 
-@pytest.mark.slow
-def test_switch_points_within_5_cm_in_99_percent_of_200_runs():
-    """200 runs: 10 map-error draws (+-5 %) x 20 seeds of odometry, sensor and filter noise."""
+def switch_runs(n_worlds=10, n_seeds=20):
+    """Supervised runs on a 17 m route: ``n_worlds`` map-error draws (+-5 %) x ``n_seeds`` seeds of
+    odometry, sensor and filter noise. Returns (runs with every switch within 5 cm, the switch
+    errors: truth on the map minus the intended switch point)."""
     scene = Scene(_plan(4.0, 4.0, 4.0, 3.8))
     n_cfg = len(scene.plan.route.ct)
     runs_ok, errors = 0, []
-    for w in range(10):
+    for w in range(n_worlds):
         world, tt = scene.world(100 + w)
-        for r in range(20):
-            out = drive(scene, world, tt, seed=20 * w + r, track_windows=False, supervise=True,
-                        record=False)
+        for r in range(n_seeds):
+            out = drive(scene, world, tt, seed=n_seeds * w + r, track_windows=False,
+                        supervise=True, record=False)
             got = dict(out["switches"])
             errs = [out["s_map"][got[j]] - out["windows"][j][0] for j in range(n_cfg) if j in got]
             errors.extend(errs)
             runs_ok += len(errs) == n_cfg and max(abs(e) for e in errs) < TOL_M
+    return runs_ok, errors
+
+
+@pytest.mark.slow
+def test_switch_points_within_5_cm_in_99_percent_of_200_runs():
+    """200 runs: 10 map-error draws (+-5 %) x 20 seeds of odometry, sensor and filter noise."""
+    runs_ok, errors = switch_runs()
     assert runs_ok >= 198, f"{runs_ok}/200 runs with every switch within 5 cm (errors {np.round(errors, 3)})"
 
 
