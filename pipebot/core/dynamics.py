@@ -316,29 +316,30 @@ def find_segment(tab, s, hint):
 
 
 @njit(inline=True)
-def _diameter(tab, k, s):
-    """Pipe diameter at ``s`` in segment ``k`` (linear taper; ``s`` clamped to the segment)."""
+def _along(tab, k, s):
+    """``(sig, frac)``: distance of ``s`` from the start of segment ``k``, clamped to the
+    segment, and that as a fraction of its length (0 for a segment of length 0)."""
     sig = s - tab[k, 0]
     length = tab[k, 1]
     if sig < 0.0:
         sig = 0.0
     if sig > length:
         sig = length
-    frac = sig / length if length > 0.0 else 0.0
+    return sig, (sig / length if length > 0.0 else 0.0)
+
+
+@njit(inline=True)
+def _diameter(tab, k, s):
+    """Pipe diameter at ``s`` in segment ``k`` (linear taper; ``s`` clamped to the segment)."""
+    frac = _along(tab, k, s)[1]
     return tab[k, 7] + (tab[k, 8] - tab[k, 7]) * frac
 
 
 @njit(inline=True)
 def _geometry(tab, k, s):
     """:func:`local_geometry` as a tuple (kappa, b_phi, b_psi, n_l, n_u, D, flow, sin, cos)."""
-    sig = s - tab[k, 0]
-    length = tab[k, 1]
-    if sig < 0.0:
-        sig = 0.0
-    if sig > length:
-        sig = length
+    sig, frac = _along(tab, k, s)
     kap = tab[k, 2]
-    frac = sig / length if length > 0.0 else 0.0
     ks = kap * sig
     if ks == 0.0:
         # straight (or the arc's start): cos(0) = 1 and sin(+-0) = +-0 exactly, without libm
