@@ -247,9 +247,9 @@ def hit_exponents(q, grid, row, slope, zs, b, cap, t, short, t2, q_lo, q_hi):
 
     ``grid, row, slope``: the scaled table (``a r``) from :func:`padded_table`, linear in between;
     ``q_lo, q_hi``: bounds of ``q`` (true bounds: values outside them are read wrongly). A cloud
-    that spans at most :data:`HINGE_KNOTS` grid points (a localised belief; 2-3x faster than the walk at N = 10^4)
-    is read in a branch-free, vectorised pass (:func:`_hit_hinge`); a wider one by a walk from
-    cell to cell (:func:`_hit_walk`). (Measured shares of the hinge path: the benchmark's
+    that spans at most :data:`HINGE_KNOTS` grid points (a localised belief) is read in a
+    branch-free, vectorised pass (:func:`_hit_hinge`; 2-3x faster than the walk at N = 10^4); a
+    wider one by a walk from cell to cell (:func:`_hit_walk`). (Measured shares of the hinge path: the benchmark's
     problem, every update once converged; the tests' harness 84 % of the weighings; the 1 km
     reference mission 19 %, where the belief is often still wide when a fitting's echoes begin.)
     """
@@ -279,7 +279,8 @@ def _hit_hinge(q, grid, row, slope, zs, b, cap, t, short, t2, p0, p1):
     The piecewise-linear table there, written without a search: ``row(q) = row[p0] + (q - g_p0)
     slope[p0] + sum_m (d_m max(q - g_m, 0) + c_m [q >= g_m])`` over its grid points
     ``m = p0 + 1 .. p1`` (:func:`_knot`); the same cell rule as the walk (``g_m`` belongs to the
-    cell it starts), equal to it up to rounding (~1e-13 of the scaled range).
+    cell it starts), equal to it up to rounding (at most 3e-11 of the scaled range, ~1e-12 m,
+    measured on the 1 km reference mission's table).
     """
     r0 = row[p0]
     g0 = grid[p0]
