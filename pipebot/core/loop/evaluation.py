@@ -73,6 +73,9 @@ class Evaluation:
         self.failure: str | None = None
         self.failure_detail = ""
         self.reached_goal = False
+        #: the stand-off the robot side aims at (``controller.standoff_m``; more before an end its
+        #: rangers cannot see, set by the closed loop from the robot side's stop target)
+        self.aimed_standoff_m = float(m.controller.standoff_m)
         self.final_std_m: float | None = None
         self.done = False
         limit = m.scenario.duration_limit_s
@@ -234,17 +237,21 @@ class Evaluation:
 
     def _stopped_at_goal(self, tick: int, s_true: float, std: float) -> bool:
         """The robot has stopped at the end: the goal is reached if its front is within
-        max(GOAL_TOLERANCE_M, 3 sigma) of the stand-off point, sigma being the spread it reports."""
+        max(GOAL_TOLERANCE_M, 3 sigma) of the stand-off point it aimed at, sigma being the spread it
+        reports (the aim is ``controller.standoff_m``, or more before an end it cannot see)."""
         gap = self.final_distance_to_end_m(s_true)
-        off = gap - self.mission.controller.standoff_m
+        off = gap - self.aimed_standoff_m
         tol = max(GOAL_TOLERANCE_M, 3.0 * std)
         self.final_std_m = std
         self.done = True
+        aim = ""
+        if self.aimed_standoff_m != self.mission.controller.standoff_m:
+            aim = f" (aimed at {self.aimed_standoff_m:.3f} m: an end its rangers cannot see)"
         if abs(off) <= tol:
             self.reached_goal = True
-            self._log(tick, "goal", f"stopped {gap:.3f} m before the end", self.ct[-1].index)
+            self._log(tick, "goal", f"stopped {gap:.3f} m before the end{aim}", self.ct[-1].index)
             return True
-        self.fail(Failure.MISSED_GOAL, f"stopped {gap:.3f} m before the end, {off:+.3f} m from the "
+        self.fail(Failure.MISSED_GOAL, f"stopped {gap:.3f} m before the end{aim}, {off:+.3f} m from the "
                                        f"stand-off point, outside its tolerance of {tol:.3f} m", tick,
                   self.ct[-1].index)
         return True

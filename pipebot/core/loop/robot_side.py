@@ -32,6 +32,7 @@ from pipebot.core.localization.layout import approach_window
 from pipebot.core.loop.result import PHASE_CONFIG, PHASE_STOP, PHASE_TRACK
 from pipebot.core.robot.commands import Phase1, Phase2, Stop
 from pipebot.core.robot.constants import attitude_lag_s
+from pipebot.core.robot.plant import opening_edge_m
 
 STOP_APPROACH_M = 1.0  # hand over to the stop controller this far before the stop point
 SWITCH_MAX_STD_M = 1.5  # the supervisor acts only on a belief at least this concentrated
@@ -40,11 +41,15 @@ TURN_CUE_WINDOW_M = 0.5  # ... within this much odometry: the pipe is turning
 TURN_CUE_QUIET_S = 2.0  # ... counted only this long after a phase change (initial deviations, turns)
 TURN_CUE_SEARCH_M = 1.5  # look for an unseen turn this far around its mapped entry (+ 3 sigma)
 TURN_CUE_FIX_STD_M = 0.03  # position spread after a felt turn
-UNSEEN_TEE_MAX_STD_M = 0.05  # a turn into a branch nobody sees or feels: begun on a belief this tight
+UNSEEN_TEE_MAX_STD_M = 0.05  # a turn into a branch nobody sees: begun on a belief this tight, or ...
+OPENING_CUE_COUNTS = 4  # ... on a wheel felt coming off the wall: the encoders' spread over one
+OPENING_CUE_FRAC = 0.05  # reading above this many counts plus this share of the wheels' median
+OPENING_FIX_MIN_STD_M = 0.01  # position spread after a felt opening (at least; one reading's travel)
 ECHO_CHECK_READINGS = 24  # a fitting the map shows the rangers: judged on this many readings ...
 ECHO_CHECK_MISSING_FRAC = 0.8  # ... of which this share without the echo the map predicts: not there
 ECHO_CHECK_MAX_STD_M = 0.1  # ... counted only on a belief this concentrated ...
 ECHO_CHECK_RANGE_M = 1.5  # ... within this much of the fitting (where it is called visible)
+BLIND_END_Z = 2.0  # an end the rangers cannot see: the front stops at least this many sigma short of it
 
 
 @dataclass(frozen=True)
@@ -139,6 +144,7 @@ class RobotSide:
         self.cruise = ctl.speed_m_per_s
         self.bend_speed = ctl.bend_speed_m_per_s or ctl.speed_m_per_s
         self.stop_s_map = self.ct[-1].s_m - ctl.standoff_m - m.robot.front_offset_m
+        self.aimed_standoff_m = ctl.standoff_m  # where the front is meant to stop before the end [m]
         self._track_cmd = Phase1(self.cruise).as_array()
         self.target = Target(PHASE_TRACK, self._track_cmd, 0)
         self._windows = [approach_window(self.map_route, i, m.filter) for i in range(len(self.ct) - 1)]
@@ -152,6 +158,9 @@ class RobotSide:
         self._visible = [bool(m.filter.use_ranger) and self._config_visible(map_table, i)
                          for i in range(len(self.ct) - 1)]
         self._turning = [e.action.is_turn for e in self.ct]
+        end = self.ct[-1]
+        self._blind_end = (end.type is ConfigType.END and end.end_kind != "open"
+                           and not (bool(m.filter.use_ranger) and self._config_visible(map_table, end.index)))
         self._decisions: list[Decision] = []
         self._phase2_from = (0.0, 0.0, 0.0, 0.0)  # odometry, rotations and spread where phase 2 began
         self._stopping_on_mismatch = False
@@ -214,6 +223,11 @@ class RobotSide:
         self._decide(tick, "passed", f"{e.label} {e.type.value} {e.action.value}: {what}", e.index)
         self.k += 1
         self._echo_counts = [0, 0]
+        # the felt-turn cue counts from here: not the rotation of the turn just completed (a bend
+        # 0.7 m after a 135 deg one was "felt" at once, and begun 0.7 m early), nor the body's
+        # settling as phase 1 takes over
+        self._last_switch_tick = tick
+        self._history.clear()
         self.target = Target(PHASE_TRACK, self._track_cmd, self.k)
         self._decide(tick, "phase1", "phase 1 (stabilizer-velocity tracking)", self.k)
 
@@ -231,7 +245,7 @@ class RobotSide:
             if self._stopping_on_mismatch:
                 return  # stopped where it was: nothing more to decide
             if self.target.phase == PHASE_STOP:
-                self.target = Target(PHASE_STOP, Stop(self.stop_s_map, mean, self.cruise).as_array(), self.k)
+                self.target = Target(PHASE_STOP, Stop(self._stop_at(std), mean, self.cruise).as_array(), self.k)
             elif self.target.phase == PHASE_CONFIG and self._turning[self.k]:
                 self._check_turn_felt(tick)
             elif self._straight_until is not None and mean >= self._straight_until:
@@ -257,8 +271,8 @@ class RobotSide:
         if e.type is ConfigType.END:
             # the approach begins once the mean reaches it, however wide the belief: on a long
             # open-ended run nothing narrows it, and driving on is never the safer choice
-            if mean >= self.stop_s_map - STOP_APPROACH_M:
-                self.target = Target(PHASE_STOP, Stop(self.stop_s_map, mean, self.cruise).as_array(), self.k)
+            if mean >= self._stop_at(std) - STOP_APPROACH_M:
+                self.target = Target(PHASE_STOP, Stop(self._stop_at(std), mean, self.cruise).as_array(), self.k)
                 self._decide(tick, "stop", f"stop: {self.config.controller.standoff_m:.3f} m before the end",
                              e.index)
             return
@@ -271,6 +285,18 @@ class RobotSide:
             return  # the window is out of the belief's reach: nothing to decide yet
         if mean > hi or self._prob_in_window(lo, hi) >= self._switch_p:
             self._begin_phase2(e, lo, mean, turning, "", tick)
+
+    def _stop_at(self, std: float) -> float:
+        """Where the robot stops on the map: ``controller.standoff_m`` before the end; before an end
+        the rangers cannot see (IMU and odometry only, or out of the beam) also at least
+        :data:`BLIND_END_Z` belief sigmas before it, so that a front it cannot see coming is met
+        with probability about 2 % rather than decided by the map's last length error."""
+        if not self._blind_end:
+            return self.stop_s_map
+        front_limit = self.ct[-1].s_m - self.config.robot.front_offset_m
+        target = min(self.stop_s_map, front_limit - BLIND_END_Z * std)
+        self.aimed_standoff_m = front_limit - target
+        return target
 
     def _begin_phase2(self, e, lo: float, mean: float, turning: bool, why: str, tick: int) -> None:
         if turning:
@@ -311,7 +337,7 @@ class RobotSide:
         that disagrees with the pipe: the robot stops and says so, it never guesses a turn.
         """
         if e.type in (ConfigType.TEE, ConfigType.CROSS):
-            self._supervise_unseen_branch(e, lo, mean, std, reading.tick)
+            self._supervise_unseen_branch(e, lo, mean, std, reading)
             return
         reach = TURN_CUE_SEARCH_M + 3.0 * std
         if mean + reach < lo:
@@ -336,25 +362,66 @@ class RobotSide:
                            f"{e.label} ({e.type.value}, {e.action.value}, {e.angle_deg:g} deg) and "
                            "the gyro has felt no turn")
 
-    def _supervise_unseen_branch(self, e, lo: float, mean: float, std: float, tick: int) -> None:
+    def _supervise_unseen_branch(self, e, lo: float, mean: float, std: float, reading) -> None:
         """A turn into a tee's or cross's branch that the rangers do not show (or are not used).
 
-        The pipe does not turn the body before the robot steers into the branch: nothing is felt
-        until the turn has begun, so the belief alone decides. On a belief within
-        :data:`UNSEEN_TEE_MAX_STD_M` the turn begins as at a visible fitting; a wider one (odometry
-        since the last fix, map lengths off by a few per cent) would begin it decimetres away and
-        jam: the robot stops before the fitting instead, ``uncertain`` (a safe stop).
+        The pipe does not turn the body before the robot steers into the branch, so no rotation is
+        felt before the turn. On a belief within :data:`UNSEEN_TEE_MAX_STD_M` the turn begins as at
+        a visible fitting. A wider one (odometry since the last fix, map lengths off by a few per
+        cent) would begin it decimetres away and jam; the robot feels for the opening instead: the
+        wheel that reaches the branch's bore first comes off the wall, spins apart from the other
+        two and the body yaws (:func:`_opening_felt`), which places the robot at the bore's edge
+        (:func:`pipebot.core.robot.plant.opening_edge_m`: its own wheel geometry) and begins the
+        turn there. It does so only where that cue cannot be another fitting's: with another
+        fitting of the map within the search reach, or with the belief past the fitting and
+        nothing felt, the robot stops before guessing (``uncertain`` / ``map_mismatch``: safe
+        stops).
         """
         hi = self._windows[self.k][1]
+        tick = reading.tick
         if mean + 3.0 * std + 0.05 < lo:
             return
         if std <= UNSEEN_TEE_MAX_STD_M:
             if mean > hi or self._prob_in_window(lo, hi) >= self._switch_p:
                 self._begin_phase2(e, lo, mean, True, "", tick)
             return
-        self._safe_stop(tick, e, "uncertain", f"{e.label} ({e.type.value}, {e.action.value}) cannot be "
-                        f"seen or felt before the turn, and the position is known only to +-{std:.2f} m "
-                        f"(1 sigma; a turn needs {UNSEEN_TEE_MAX_STD_M:.2f} m)")
+        reach = TURN_CUE_SEARCH_M + 3.0 * std
+        others = [o for o in self.ct[:-1] if o.index != e.index
+                  and o.s_m - reach <= e.s_m + e.length_m and o.s_m + o.length_m >= e.s_m - reach]
+        if others:
+            self._safe_stop(tick, e, "uncertain", f"{e.label} ({e.type.value}, {e.action.value}) cannot be "
+                            f"seen before the turn, the position is known only to +-{std:.2f} m (1 sigma; "
+                            f"a turn needs {UNSEEN_TEE_MAX_STD_M:.2f} m), and {others[0].label} "
+                            f"({others[0].type.value}) lies within that reach: a wheel felt coming off the "
+                            "wall could be either")
+            return
+        settled = (tick - self._last_switch_tick) * self.dt_s >= TURN_CUE_QUIET_S
+        if settled and mean + reach >= e.s_m and self._opening_felt(reading.wheel_counts):
+            travel = abs(reading.odometry_m)
+            s_fix = e.s_m + opening_edge_m(e.length_m, e.diameter_m, e.axis_lu) + travel
+            fix_std = max(travel, OPENING_FIX_MIN_STD_M)
+            if self.use_filter:
+                self.pf.init_known(s_fix, fix_std)
+                self.estimate = self.pf.estimate()
+            else:
+                self.dead_reckoning_s = s_fix
+                self.estimate = (s_fix, 0.0)
+            self._begin_phase2(e, lo, self.estimate[0], True, " on the felt opening", tick)
+        elif mean - reach > e.s_m + e.length_m:
+            self._mismatch(tick, e, f"the belief is {mean - e.s_m:.2f} m past {e.label} ({e.type.value}, "
+                           f"{e.action.value}) and no wheel has come off the wall at its branch")
+
+    @staticmethod
+    def _opening_felt(counts) -> bool:
+        """One wheel's encoder apart from the others over a reading: a wheel off the wall (a branch's
+        bore) spins free while the stabilizer holds the body, whose yaw the other wheels correct.
+
+        Straight pipe, joints and traction changes keep the spread within two counts (p99, the
+        district mission in water); a wheel over an opening puts it at tens of counts within a
+        reading of the bore's edge (``tests/core/loop/test_outcomes.py``)."""
+        c1, c2, c3 = counts
+        lo_c, mid, hi_c = sorted((c1, c2, c3))
+        return hi_c - lo_c > OPENING_CUE_COUNTS + OPENING_CUE_FRAC * abs(mid)
 
     def _echo_missing(self, e, lo: float, mean: float, std: float, z, tick: int) -> bool:
         """A turn the map shows the rangers, whose echo does not come: the map is wrong there.

@@ -215,6 +215,7 @@ class Simulation:
             self._record(self.world_side.delivered_expected_range_m, xl)
         target = self.robot.target
         moving = target.phase != PHASE_STOP and float(target.command[Cmd.SPEED]) > 0.0
+        self.evaluation.aimed_standoff_m = self.robot.aimed_standoff_m
         if self.evaluation.check(reading.tick, xl, self.robot.estimate, target.phase, self.robot.k, moving):
             self._record(self.world_side.expected_range_now(), xl)
 

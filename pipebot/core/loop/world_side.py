@@ -56,7 +56,9 @@ class Reading:
     ``ranges_m``: one reading per ranger [reported m]; ``gyro_rad``: the IMU's rates integrated
     over the period, about the body's roll axis and the stabilizer's phi (up) and psi (right)
     axes [rad]; ``accel_m_per_s2``: the IMU's mean specific force over the period in the body
-    frame (x forward, y left, z up). ``tick`` counts the controller's ticks (its clock).
+    frame (x forward, y left, z up); ``wheel_counts``: each wheel's encoder counts over the period
+    (int, wheels 1-3: a wheel off the wall over a branch opening spins apart from the others).
+    ``tick`` counts the controller's ticks (its clock).
     """
 
     tick: int
@@ -64,6 +66,7 @@ class Reading:
     ranges_m: np.ndarray
     gyro_rad: tuple[float, float, float]
     accel_m_per_s2: tuple[float, float, float]
+    wheel_counts: tuple[int, int, int] = (0, 0, 0)
 
 
 @dataclass(frozen=True)
@@ -239,6 +242,7 @@ class WorldSide:
         st.x[:] = s.out_x[r]
         self.tick = self._batch_start_tick + self._ticks_to(r)
         self.left = self.period_ticks
+        wheel_counts = tuple(int(c) for c in s.out_counts[r] - self._counts)
         self._counts[:] = s.out_counts[r]
         self._draw_at += 1
         self._delivered = r + 1
@@ -257,7 +261,7 @@ class WorldSide:
             delta *= SLIP_BURST_ODOMETRY_GAIN
         imu = s.out_imu[r].tolist()
         reading = Reading(self.tick, delta, s.out_z[r].copy(), (imu[0], imu[1], imu[2]),
-                          (imu[3], imu[4], imu[5]))
+                          (imu[3], imu[4], imu[5]), wheel_counts)
         self.delivered_expected_range_m = float(s.out_exp0[r])
         return reading, events
 

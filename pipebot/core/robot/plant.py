@@ -433,18 +433,37 @@ def wheel_contact(tab, k, s, rho, i):
     half_d = 0.5 * row[G.OPEN_D]
     centre = row[G.S0] + 0.5 * row[G.LENGTH]
     for j in range(nopen):
-        ol = row[G.OPEN1_L + 2 * j]
-        ou = row[G.OPEN1_U + 2 * j]
-        cosd = wl * ol + wu * ou
-        if cosd <= 0.0:
-            continue
-        lat = rho * math.sqrt(max(0.0, 1.0 - cosd * cosd))
-        if lat >= half_d:
-            continue
-        half_len = math.sqrt(half_d * half_d - lat * lat)
+        half_len = opening_half_length(rho, half_d, wl, wu, row[G.OPEN1_L + 2 * j], row[G.OPEN1_U + 2 * j])
         if abs(s - centre) < half_len:
             return 0.0
     return 1.0
+
+
+@njit(inline=True)
+def opening_half_length(rho, half_d, wl, wu, ol, ou):
+    """Half the length along the pipe over which a wheel in direction ``(wl, wu)`` at contact radius
+    ``rho`` is over a branch opening of radius ``half_d`` in direction ``(ol, ou)``; -1.0 when its
+    contact line misses the opening (the circle of the branch's bore on the run's wall, seen as a
+    chord at the wheel's lateral offset from the branch axis)."""
+    cosd = wl * ol + wu * ou
+    if cosd <= 0.0:
+        return -1.0
+    lat = rho * math.sqrt(max(0.0, 1.0 - cosd * cosd))
+    if lat >= half_d:
+        return -1.0
+    return math.sqrt(half_d * half_d - lat * lat)
+
+
+def opening_edge_m(length_m: float, diameter_m: float, direction_lu) -> float:
+    """Where the first wheel meets a branch opening, from the upstream face of a tee or cross of body
+    length ``length_m`` (= the branch's bore) in a run of ``diameter_m``, the branch toward
+    ``direction_lu``: the robot's own geometry (:func:`wheel_contact`), used by the robot side to
+    place itself when it feels a wheel come off the wall. ``length_m / 2`` if no wheel meets it."""
+    half_d = 0.5 * length_m
+    ol, ou = direction_lu
+    reach = max(opening_half_length(0.5 * diameter_m, half_d, float(WHEEL_DIR_L[i]), float(WHEEL_DIR_U[i]),
+                                    float(ol), float(ou)) for i in range(N_WHEELS))
+    return half_d - max(reach, 0.0)
 
 
 @njit

@@ -174,18 +174,62 @@ def test_a_map_error_names_a_bend_of_the_route():
         _plan(TEE_DOWN, "scenario: {map_error: {kind: bend_not_in_pipe, ct: 1}}\n")
 
 
-def test_a_branch_turn_neither_seen_nor_felt_on_a_wide_belief_is_a_safe_stop():
-    """With the rangers off (IMU and odometry only) a tee taken into its branch cannot be placed:
-    the pipe does not turn the body before the robot steers, and 30 m of odometry on a map 5 %
-    off leave a belief of decimetres. The robot stops before the tee (`uncertain`) instead of
-    beginning the turn far from it (IMU-only district, seed 0: a jam at CT10 before)."""
+_LONG_TEE = ("  - {type: straight, length_m: 30.0, diameter_m: 0.3}\n"
+             "  - {type: tee, exit: branch, branch_side: right}\n"
+             "  - {type: straight, length_m: 3.0}\n  - {type: end, kind: cap}\n")
+_IMU_ONLY = "filter: {use_ranger: false}\nscenario: {map_length_error_frac: 0.05}\n"
+
+
+def test_a_branch_turn_nobody_sees_is_begun_where_a_wheel_comes_off_the_wall():
+    """With the rangers off (IMU and odometry only) a tee taken into its branch cannot be placed by
+    the belief: 30 m of odometry on a map 5 % off leave decimetres, and the pipe does not turn the
+    body before the robot steers. The wheel that reaches the branch's bore first comes off the wall
+    and spins apart from the others: the turn begins there, within centimetres of the fitting
+    (before this cue: an `uncertain` stop; before the stop: a jam)."""
+    plan = _plan(_LONG_TEE, _IMU_ONLY)
+    for seed in (0, 1):
+        r = _run(plan, seed)
+        s = r.summary
+        assert s["success"], (seed, s["failure"], s["failure_detail"])
+        assert any("on the felt opening" in e.message for e in r.events if e.kind == "phase")
+        (sw,) = s["switch_errors_m"]
+        assert abs(sw) < 0.03, (seed, sw)
+
+
+def test_a_felt_opening_with_another_fitting_within_reach_is_a_safe_stop():
+    """A tee passed along its run 0.8 m before the branch to be taken: a wheel coming off the wall
+    within the belief's reach could be either bore, so the robot stops (`uncertain`) rather than
+    turn at the first one."""
     plan = _plan("  - {type: straight, length_m: 30.0, diameter_m: 0.3}\n"
+                 "  - {type: tee, exit: run, branch_side: left}\n"
+                 "  - {type: straight, length_m: 0.8}\n"
                  "  - {type: tee, exit: branch, branch_side: right}\n"
-                 "  - {type: straight, length_m: 3.0}\n  - {type: end, kind: cap}\n",
-                 "filter: {use_ranger: false}\nscenario: {map_length_error_frac: 0.05}\n")
+                 "  - {type: straight, length_m: 3.0}\n  - {type: end, kind: cap}\n", _IMU_ONLY)
     r = _run(plan, 0)
     s = r.summary
     assert s["failure"] == "uncertain", (s["failure"], s["failure_detail"])
-    assert "CT1 (tee, turn_right) cannot be seen or felt" in s["failure_detail"]
-    assert s["wrong_turns"] == 0 and s["switch_errors_m"] == [None]
+    assert "CT2 (tee, turn_right) cannot be seen before the turn" in s["failure_detail"]
+    assert "CT1 (tee) lies within that reach" in s["failure_detail"]
+    assert s["wrong_turns"] == 0 and s["switch_errors_m"][1] is None
     assert abs(r.columns["v_m_per_s"][-1]) < 0.01
+
+
+def test_an_end_the_rangers_cannot_see_is_approached_on_the_belief_s_margin():
+    """IMU and odometry only, 40 m to a cap on a map 5 % off: the cap cannot be seen, and the belief
+    at the end is decimetres wide. The robot stops with its front at least ``BLIND_END_Z`` sigma
+    short of where its map has the cap (and never closer than the stand-off), so that the map's
+    last length error does not decide whether it hits it (stopping at the stand-off alone: seed 5
+    hits the cap). The goal is judged against that aim."""
+    from pipebot.core.loop.robot_side import BLIND_END_Z
+
+    plan = _plan("  - {type: straight, length_m: 40.0, diameter_m: 0.3}\n  - {type: end, kind: cap}\n",
+                 _IMU_ONLY)
+    standoff = plan.mission.controller.standoff_m
+    for seed in range(6):
+        r = _run(plan, seed)
+        s = r.summary
+        assert s["success"], (seed, s["failure"], s["failure_detail"])
+        std = s["final_estimate_std_m"]
+        assert std > 0.1  # the case in point: a wide belief at an end nobody sees
+        est_gap = plan.route.ct[-1].s_m - plan.mission.robot.front_offset_m - r.columns["s_est_m"][-1]
+        assert est_gap >= max(standoff, BLIND_END_Z * std) - 0.02, (seed, est_gap, std)

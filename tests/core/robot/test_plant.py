@@ -179,6 +179,26 @@ def test_wheel_over_a_tee_opening_loses_contact():
     assert [plant.wheel_contact(tab, k0, 0.5, d / 2, i) for i in range(3)] == [1.0, 1.0, 1.0]
 
 
+
+def test_the_first_wheel_meets_a_branch_bore_where_the_contact_model_says():
+    """``opening_edge_m`` (the robot side's placement on a felt opening) against the chord of the
+    bore at each wheel's lateral offset: equal bores, a side branch meets the wheel 30 deg off it
+    at (D/2)(1 - cos 30 deg) from the face; a branch below meets the bottom wheel at the face; a
+    bore no wheel's line crosses leaves half the body length. The plant's contact switches there."""
+    d = D14
+    edge = plant.opening_edge_m(d, d, (1.0, 0.0))  # left
+    assert edge == pytest.approx(0.5 * d * (1.0 - math.sqrt(3.0) / 2.0))
+    assert plant.opening_edge_m(d, d, (0.0, -1.0)) == pytest.approx(0.0)  # down: the bottom wheel
+    # a narrow bore up: the two upper wheels sit 60 deg off it, their lines (d/2) sin 60 away: missed
+    assert plant.opening_edge_m(0.5 * d, d, (0.0, 1.0)) == pytest.approx(0.25 * d)
+    route = compile_route([PieceSpec("straight", "r[0]", length_m=1.0, diameter_m=d),
+                           PieceSpec("tee", "r[1]", exit="run", branch_side="left"),
+                           PieceSpec("straight", "r[2]", length_m=1.0), PieceSpec("end", "r[3]")])
+    tab = plant.route_tables(route).table
+    for s, want in ((1.0 + edge - 1e-4, 1.0), (1.0 + edge + 1e-4, 0.0)):
+        k = plant.find_segment(tab, s, 0)
+        assert plant.wheel_contact(tab, k, s, d / 2, 1) == want
+
 def test_end_clearance_and_jam_geometry():
     robot = Robot()
     r, half, hub = D14 / 2, robot.body_length_m / 2, robot.hub_radius_m
