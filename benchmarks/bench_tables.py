@@ -34,10 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pipebot.core.sensing import casting
+from pipebot.core.sensing import casting, rays, table_blocks, table_casting
 from pipebot.core.sensing import range_table as rt
 from pipebot.core.sensing.beams import Beam, beam_poses, cast_range
 from pipebot.core.sensing.ranger import RangerModel
+from pipebot.core.sensing.walls import pipe_geometry
 from pipebot.io import cache
 from pipebot.io.mission_file import load_mission, plan_loaded
 
@@ -72,7 +73,7 @@ def reference(route, geometry, beam: Beam, s_m, n_azimuth: int, n_rings: int) ->
     out = np.empty(origins.shape[0])
     casting.cone_min_kernel(rows, kinds, origins, frames, dense_cone(beam, n_azimuth, n_rings),
                             beam.max_range_m, math.cos(beam.incidence_limit_rad), out,
-                            *casting.scratch(len(geometry.primitives)))
+                            *rays.scratch(len(geometry.primitives)))
     r = np.where(np.isfinite(out), np.maximum(out, beam.min_range_m), beam.max_range_m)
     return np.minimum(r, beam.max_range_m)
 
@@ -89,7 +90,7 @@ def feature_positions(route, beams, n: int, rng) -> np.ndarray:
     """``n`` arc lengths drawn uniformly over the stretches within reach of a block."""
     reaches = [rt.beam_reach(b) for b in beams]
     ahead, behind = max(r[0] for r in reaches), max(r[1] for r in reaches)
-    win = rt._windows(rt._blocks(route), ahead, behind)
+    win = table_blocks._windows(table_blocks._blocks(route), ahead, behind)
     win = np.clip(win, 0.0, route.length_m)
     merged = []
     for a, b in win:
@@ -110,19 +111,19 @@ def measure(name: str, mission_path: Path, args) -> dict:
     route = plan.route
     beams, per_metre = beams_of(plan)
     n_cast = [0]
-    cast_method = rt._Caster.cast_near
+    cast_method = table_casting._Caster.cast_near
 
     def counted(self, s_m, *more):
         n_cast[0] += int(np.asarray(s_m).size)
         return cast_method(self, s_m, *more)
 
-    rt._Caster.cast_near = counted
+    table_casting._Caster.cast_near = counted
     try:
         t, c = time.perf_counter(), time.process_time()
         table = rt.mission_range_table(route, plan.mission.sensors, jobs=args.jobs)
         wall, cpu = time.perf_counter() - t, time.process_time() - c
     finally:
-        rt._Caster.cast_near = cast_method
+        table_casting._Caster.cast_near = cast_method
     out = {"route_m": round(route.length_m, 1), "configurations": len(route.ct),
            "grid_points": int(table.s_m.size), "wall_s": round(wall, 2),
            "points_cast": n_cast[0] if args.jobs == 1 else None}
@@ -136,7 +137,7 @@ def measure(name: str, mission_path: Path, args) -> dict:
 def accuracy(route, beams, per_metre, table, args) -> dict:
     rng = np.random.default_rng(args.seed)
     reaches = [rt.beam_reach(b) for b in beams]
-    geometry = rt.pipe_geometry(route, open_length_m=max(max(r) for r in reaches) + 2.0)
+    geometry = pipe_geometry(route, open_length_m=max(max(r) for r in reaches) + 2.0)
     s = feature_positions(route, beams, args.positions, rng)
     res = {"positions": int(s.size), "reference_cone": [args.azimuths, args.rings]}
     for k, beam in enumerate(beams):

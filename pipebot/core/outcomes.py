@@ -33,7 +33,7 @@ class Failure(str, Enum):
 #: the failures that are safe stops: the robot stopped where it was and said why
 SAFE_STOPS = frozenset({Failure.MAP_MISMATCH.value, Failure.UNCERTAIN.value})
 
-#: the failure a compiled loop's event stands for (:class:`pipebot.core.loop.motion.Event` values:
+#: the failure a compiled loop's event stands for (:class:`pipebot.core.loop.ticks.Event` values:
 #: 3 jam, 4 the front past the end, 5 non-finite); a jam after a wrong turn is reported as such by
 #: the closed loop's evaluation
 FAILURE_OF_EVENT = {3: Failure.JAM, 4: Failure.HIT_END, 5: Failure.DIVERGED}

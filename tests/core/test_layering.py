@@ -23,6 +23,7 @@ ALLOWED = {
 ROBOT_SIDE_FORBIDDEN = ("pipebot.core.loop.world_side", "pipebot.core.geometry.world",
                         "pipebot.core.robot.disturbances",
                         "pipebot.core.robot.plant", "pipebot.core.robot.body", "pipebot.core.loop.motion",
+                        "pipebot.core.loop.ticks",
                         "pipebot.core.loop.evaluation", "pipebot.core.sensing")
 
 

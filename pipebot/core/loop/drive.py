@@ -13,15 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipebot.core import metrics
-from pipebot.core.loop.motion import (
-    N_REC,
-    Event,
-    Rec,
-    advance,
-    initial_motion_state,
-    make_motion_model,
-    new_work,
-)
+from pipebot.core.loop.motion import advance, initial_motion_state, make_motion_model
+from pipebot.core.loop.ticks import N_REC, Event, Rec, new_work
 from pipebot.core.outcomes import FAILURE_OF_EVENT, Failure
 from pipebot.core.robot.commands import Phase1, Phase2, Stop, turn_axis
 from pipebot.core.robot.control import Ctl

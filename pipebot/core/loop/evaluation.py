@@ -23,8 +23,8 @@ from pipebot import __version__
 from pipebot.core import metrics
 from pipebot.core.geometry.route import ConfigType
 from pipebot.core.interp import interp_at, interval
-from pipebot.core.loop.motion import Event
 from pipebot.core.loop.result import PHASE_STOP, PHASE_TRACK
+from pipebot.core.loop.ticks import Event
 from pipebot.core.outcomes import FAILURE_OF_EVENT, Failure
 from pipebot.core.robot.plant import OPEN_END_RUN_M, X
 

@@ -23,7 +23,6 @@ import time
 import numpy as np
 
 from pipebot.core.loop.evaluation import Evaluation
-from pipebot.core.loop.motion import Event
 from pipebot.core.loop.recorder import RECORD_EVERY_READINGS, SNAPSHOT_PERIOD_S, Recorder
 from pipebot.core.loop.result import (
     PHASE_CONFIG,
@@ -33,6 +32,7 @@ from pipebot.core.loop.result import (
     SimulationResult,
 )
 from pipebot.core.loop.robot_side import RobotConfig, RobotSide
+from pipebot.core.loop.ticks import Event
 from pipebot.core.loop.world_side import WorldSide
 from pipebot.core.outcomes import Failure
 from pipebot.core.robot.commands import Cmd

@@ -24,13 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipebot.core.geometry.world import JointLaying, TruthWorld, truth_route
-from pipebot.core.loop.motion import (
-    Event,
-    MotionStepper,
-    Sensing,
-    initial_motion_state,
-    make_motion_model,
-)
+from pipebot.core.loop.motion import MotionStepper, Sensing, initial_motion_state, make_motion_model
+from pipebot.core.loop.ticks import Event
 from pipebot.core.robot.control import initial_controller_state
 from pipebot.core.robot.disturbances import traction_factors, turbulence_table
 from pipebot.core.robot.plant import X

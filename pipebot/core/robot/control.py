@@ -136,7 +136,7 @@ N_CTL = len(Ctl)
 
 class M(IntEnum):
     """The controller's measurements of one tick (float64 vector): sensor outputs only, filled by
-    the world side (:func:`pipebot.core.loop.motion.run_ticks`).
+    the world side (:func:`pipebot.core.loop.ticks.run_ticks`).
 
     The IMU's rates about the body's roll axis and about the stabilizer's two axes (phi: the
     body's up axis, psi: its right axis) and its specific force in the body frame; the encoders'

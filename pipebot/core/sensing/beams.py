@@ -306,11 +306,11 @@ def cast_range(route: Route, beam: Beam, s_m, *, geometry: PipeGeometry | None =
         geometry = pipe_geometry(route, open_length_m=beam.max_range_m + 2.0)
     s = np.atleast_1d(np.asarray(s_m, dtype=float))
     if directions_local is not None:
-        from pipebot.core.sensing import casting
+        from pipebot.core.sensing import casting, rays
 
         origins, frames = beam_poses(route, beam, s)
         rows, kinds = geometry.packed
-        scr = casting.scratch(len(geometry.primitives))
+        scr = rays.scratch(len(geometry.primitives))
         cos_lim = math.cos(beam.incidence_limit_rad)
         out = np.empty(s.size)
         comps = np.ascontiguousarray(np.asarray(directions_local, dtype=float) @ beam.basis_local.T)
@@ -357,12 +357,12 @@ class BeamSearch:
     def cast(self, route: Route, geometry: PipeGeometry, s_m, spin=None):
         """(readings, travel): readings at ``s_m`` (geometric metres) and how far (m) the robot
         is there from a new patch of echoing rays (:func:`casting.beam_min_kernel`)."""
-        from pipebot.core.sensing import casting
+        from pipebot.core.sensing import casting, rays
 
         s = np.atleast_1d(np.asarray(s_m, dtype=float))
         if geometry is not self._geometry:
             self._geometry = geometry
-            self._geo_scratch = casting.scratch(len(geometry.primitives))
+            self._geo_scratch = rays.scratch(len(geometry.primitives))
         if self._frames is None or self._frames.route is not route:
             self._frames = RouteFrames(route)
         beam, smp = self.beam, self.sampling

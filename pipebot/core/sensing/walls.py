@@ -6,7 +6,7 @@ between two planes through its bend axis for an elbow, branch tubes at tees and 
 behind the start, beyond an open end and beyond what is not taken. A ray travels until it leaves the inside
 (:func:`cast_rays`); where it meets a surface, the echo is specular: returned only within the
 incidence limit of the surface's normal (:mod:`pipebot.core.sensing.beams` has the whole model).
-The casting itself is compiled (:mod:`pipebot.core.sensing.casting`).
+The casting itself is compiled (:mod:`pipebot.core.sensing.rays`).
 """
 
 from __future__ import annotations
@@ -86,9 +86,9 @@ class PipeGeometry:
 
     @property
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
-        """The primitives as the compiled kernels read them (:func:`casting.pack`), built once."""
+        """The primitives as the compiled kernels read them (:func:`rays.pack`), built once."""
         if "packed" not in self._bounds:
-            from pipebot.core.sensing.casting import pack
+            from pipebot.core.sensing.rays import pack
 
             self._bounds["packed"] = pack(self)
         return self._bounds["packed"]
@@ -221,7 +221,7 @@ def cast_rays(geometry: PipeGeometry, origins: np.ndarray, directions: np.ndarra
         Path length to the echoing surface; ``inf`` for no echo within reach; ``0`` for an origin
         outside the pipe.
     """
-    from pipebot.core.sensing.casting import cast_rays_kernel, scratch
+    from pipebot.core.sensing.rays import cast_rays_kernel, scratch
 
     o = np.ascontiguousarray(origins, dtype=float).reshape(-1, 3)
     d = np.ascontiguousarray(directions, dtype=float).reshape(-1, 3)

@@ -232,7 +232,8 @@ def simulate_response(robot: Robot, controller: Controller, point: OperatingPoin
     the estimator). The LQR forces are read after every LQR update, so a
     saturated clamp is seen exactly.
     """
-    from pipebot.core.loop.motion import MotionStepper, Rec, initial_motion_state, make_motion_model
+    from pipebot.core.loop.motion import MotionStepper, initial_motion_state, make_motion_model
+    from pipebot.core.loop.ticks import Rec
     from pipebot.core.metrics import settling_time_s as settling
 
     speed = controller.speed_m_per_s

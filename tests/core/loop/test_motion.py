@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from pipebot.core.loop.drive import jam_limit_rad, run_drive
-from pipebot.core.loop.motion import Event, Rec, advance, initial_motion_state, make_motion_model
+from pipebot.core.loop.motion import advance, initial_motion_state, make_motion_model
+from pipebot.core.loop.ticks import Event, Rec
 from pipebot.core.robot.commands import Phase1, Phase2, Stop
 from pipebot.errors import PlanningError
 from pipebot.io.mission_file import load_mission_text, plan_loaded

@@ -16,8 +16,9 @@ import pytest
 
 from pipebot.core.geometry.world import truth_route
 from pipebot.core.loop.evaluation import STUCK_TIME_S, Evaluation
-from pipebot.core.loop.motion import Event, advance, initial_motion_state, make_motion_model
+from pipebot.core.loop.motion import advance, initial_motion_state, make_motion_model
 from pipebot.core.loop.simulation import Simulation
+from pipebot.core.loop.ticks import Event
 from pipebot.core.outcomes import Failure
 from pipebot.core.robot.commands import Phase1
 from pipebot.core.robot.plant import N_STATE, X

@@ -1,7 +1,8 @@
 """An independent reference for the ranger: the same geometry and echo rule, cast another way.
 
 Used by the tests (and ``benchmarks/bench_tables.py``) to judge the compiled casting of
-:mod:`pipebot.core.sensing.casting` and the sampling of the cone in the range tables:
+:mod:`pipebot.core.sensing.rays` (one ray) and :mod:`pipebot.core.sensing.casting` (the cone
+search) and the sampling of the cone in the range tables:
 
 - ray against primitive in numpy, vectorised over rays: a tube by its quadratic, an elbow by *all*
   real roots of its quartic (eigenvalues of the companion matrix, polished by Newton steps), so

@@ -305,7 +305,7 @@ def test_small_steps_are_located_and_bends_of_the_readings_are_not():
     """A step of a few millimetres (the shortest echo's patch vanishing beside a slightly longer
     one) in readings that run on straight is located like a jump; a bend of readings that are
     continuous (the nearest surface changing) is not taken for one."""
-    from pipebot.core.sensing.range_table import _locate_jumps
+    from pipebot.core.sensing.table_casting import _locate_jumps
 
     def cast(s):
         s = np.atleast_1d(s)
