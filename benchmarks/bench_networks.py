@@ -100,8 +100,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     errors = []
     if args.routes_per_network < 1:
         errors.append("--routes-per-network must be >= 1")
-    if args.seeds_per_route < 1:
-        errors.append("--seeds-per-route must be >= 1")
+    if args.seeds_per_route < 2:
+        errors.append("--seeds-per-route must be >= 2 (each route runs as a campaign; `pipebot simulate "
+                      "--runs 1` is a single run, without the campaign's aggregate)")
     if args.jobs < 1:
         errors.append("--jobs must be >= 1")
     if args.seed < 0 or args.first_seed < 0:

@@ -1,8 +1,11 @@
 """The time series and particle snapshots of a run (:data:`~pipebot.core.loop.result.COLUMNS`).
 
 A third party like the evaluation: it reads the world's truth and the robot's estimate and command.
-A row is kept every :data:`RECORD_EVERY_READINGS` readings (~4 Hz) as raw values; the columns derived
-from them (map arc length, position, heading error) are computed at once in :meth:`Recorder.columns`.
+A row is kept every :data:`RECORD_EVERY_READINGS` readings (~4 Hz) as raw values, 16 float64 per row
+in blocks of :data:`BLOCK_ROWS` rows (a 40 h mission's 580 000 rows take 74 MB; as Python lists of
+the whole state they took about 1 GB); the columns derived from them (map arc length, position,
+heading error) are computed at once in :meth:`Recorder.columns`. Particle snapshots are taken every
+:data:`SNAPSHOT_PERIOD_S`, thinned to at most :data:`MAX_SNAPSHOTS`.
 """
 
 from __future__ import annotations
@@ -17,8 +20,18 @@ from pipebot.core.robot.plant import X
 SNAPSHOT_PERIOD_S = 1.0
 SNAPSHOT_PARTICLES = 200
 RECORD_EVERY_READINGS = 4  # one time-series row every 4th ranger reading (~4 Hz)
+BLOCK_ROWS = 8192  # rows per block of the recorded values
+#: at most this many particle snapshots: past it every other one is dropped and the period doubles
+#: (a 1 km mission keeps its 1 s period; a 40 h one about one per 20 s, 13 MB instead of 230 MB)
+MAX_SNAPSHOTS = 8192
 
 _ENERGY = int(X.ENERGY_J)
+#: the plant's state slots the time series keeps, then the loop's values (``record``'s order)
+_STATE = (int(X.S), int(X.V), int(X.PHI), int(X.PSI), int(X.W1), int(X.W2), int(X.W3), _ENERGY)
+_NS = len(_STATE)
+(_S, _V, _PHI, _PSI, _W1, _W2, _W3, _E) = range(_NS)
+(_T, _MEAN, _STD, _VT, _RNG, _EXP, _PH, _CT) = range(_NS, _NS + 8)
+_WIDTH = _NS + 8
 
 
 class Recorder:
@@ -30,8 +43,7 @@ class Recorder:
 
     def __init__(self, world, *, snapshot_every: int):
         self.world = world
-        self._rows_x: list[list[float]] = []
-        self._rows_loop: list[tuple] = []
+        self._blocks: list[np.ndarray] = []
         self._n = 0
         self._snap_every = snapshot_every
         self.snap_t: list[float] = []
@@ -46,11 +58,18 @@ class Recorder:
         if not math.isfinite(sum(xl[:_ENERGY + 1])) and not all(map(math.isfinite, xl[:_ENERGY + 1])):
             return  # a non-finite state is a failure (reported), never a recorded row
         mean, std = estimate
-        self._rows_x.append(xl)
-        self._rows_loop.append((t_s, mean, std,
-                                float(target.command[1]) if target.phase != PHASE_STOP else 0.0,
-                                last_range_m, expected_range_m, target.phase, ct_index))
+        j = self._n % BLOCK_ROWS
+        if j == 0:
+            self._blocks.append(np.empty((BLOCK_ROWS, _WIDTH)))
+        row = self._blocks[-1][j]
+        row[:_NS] = [xl[i] for i in _STATE]
+        row[_NS:] = (t_s, mean, std, float(target.command[1]) if target.phase != PHASE_STOP else 0.0,
+                     last_range_m, expected_range_m, target.phase, ct_index)
         if particles is not None and self._snap_every and self._n % self._snap_every == 0:
+            if len(self.snap_t) >= MAX_SNAPSHOTS:
+                self.snap_t = self.snap_t[::2]
+                self.snap_s = self.snap_s[::2]
+                self._snap_every *= 2
             ms = np.sort(particles())
             step = max(1, ms.size // SNAPSHOT_PARTICLES)
             self.snap_t.append(t_s)
@@ -60,35 +79,34 @@ class Recorder:
     def columns(self) -> dict[str, np.ndarray]:
         """The recorded rows as the :data:`COLUMNS` arrays (the derived ones computed vectorised)."""
         n = self._n
-        xs = np.array(self._rows_x[:n], dtype=float).reshape(n, -1)
-        loop = np.array(self._rows_loop[:n], dtype=float).reshape(n, 8)
-        s = xs[:, X.S].copy()
+        rows = np.concatenate(self._blocks)[:n] if self._blocks else np.zeros((0, _WIDTH))
+        s = rows[:, _S].copy()
         pos = self.world.route.position(s).reshape(n, 3)
-        phi, psi = xs[:, X.PHI].copy(), xs[:, X.PSI].copy()
+        phi, psi = rows[:, _PHI].copy(), rows[:, _PSI].copy()
         cols = {
-            "t_s": loop[:, 0].copy(),
+            "t_s": rows[:, _T].copy(),
             "s_true_m": s,
             "s_true_map_m": np.asarray(self.world.truth_to_map_s(s), dtype=float).reshape(n),
-            "s_est_m": loop[:, 1].copy(),
-            "s_std_m": loop[:, 2].copy(),
+            "s_est_m": rows[:, _MEAN].copy(),
+            "s_std_m": rows[:, _STD].copy(),
             "x_m": pos[:, 0].copy(),
             "y_m": pos[:, 1].copy(),
             "z_m": pos[:, 2].copy(),
-            "v_m_per_s": xs[:, X.V].copy(),
-            "v_target_m_per_s": loop[:, 3].copy(),
+            "v_m_per_s": rows[:, _V].copy(),
+            "v_target_m_per_s": rows[:, _VT].copy(),
             "phi_rad": phi,
             "psi_rad": psi,
             # math.hypot, as the supervisor's turn cue uses, not np.hypot (they may differ in the last bit)
             "heading_error_rad": np.array([math.hypot(a, b) for a, b in zip(phi.tolist(), psi.tolist(), strict=True)],
                                           dtype=float),
-            "wheel_speed_1_rad_per_s": xs[:, X.W1].copy(),
-            "wheel_speed_2_rad_per_s": xs[:, X.W2].copy(),
-            "wheel_speed_3_rad_per_s": xs[:, X.W3].copy(),
-            "range_m": loop[:, 4].copy(),
-            "range_expected_m": loop[:, 5].copy(),
-            "phase": loop[:, 6].astype(np.int64),
-            "ct_index": loop[:, 7].astype(np.int64),
-            "energy_wh": xs[:, X.ENERGY_J] / 3600.0,
+            "wheel_speed_1_rad_per_s": rows[:, _W1].copy(),
+            "wheel_speed_2_rad_per_s": rows[:, _W2].copy(),
+            "wheel_speed_3_rad_per_s": rows[:, _W3].copy(),
+            "range_m": rows[:, _RNG].copy(),
+            "range_expected_m": rows[:, _EXP].copy(),
+            "phase": rows[:, _PH].astype(np.int64),
+            "ct_index": rows[:, _CT].astype(np.int64),
+            "energy_wh": rows[:, _E] / 3600.0,
         }
         return {name: cols[name] for name in COLUMNS}
 
