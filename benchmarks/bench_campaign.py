@@ -18,6 +18,15 @@ machine was free: the 2 cores may be shared with other work.
 ``sum_run_wall_s`` adds the runs' own ``wall_time_s``: when it grows with J, the runs were
 slowed down by each other or by other work, not by the campaign's overhead.
 
+``whole_command`` is what a user waits for: ``pipebot simulate MISSION --runs M --jobs J --out DIR
+--json`` as a subprocess, from its start to its exit (the interpreter, the imports, the plan, the
+range table from its cache, the workers' start-up, the runs, writing every run folder and the
+aggregate), for J = 1 and J = ``--jobs``, alternated over ``--repeat`` rounds; the runs' summaries
+of the two commands (read back from their folders, timing fields aside) must be identical. Its
+``ratio_best`` is the best J command over the best jobs-1 command (the issue's goals: <= 0.55 on
+``network-district`` with 24 runs, <= 1.0 for 6 runs of ``bend-90``). ``--no-in-process`` times
+the commands only.
+
 Run: ``python benchmarks/bench_campaign.py [--mission missions/bend-90.yaml] [--runs 20] [--jobs 2]
 [--repeat 3]``
 """
@@ -27,6 +36,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -68,6 +80,41 @@ def timed(context, seeds, executor) -> tuple[cp.CampaignResult, float]:
     return result, time.perf_counter() - t0
 
 
+def whole_command(mission: str, runs: int, jobs: int, first_seed: int, particles, repeat: int) -> dict:
+    """Time ``pipebot simulate`` as a user runs it, for --jobs 1 and --jobs J (alternated)."""
+    def run(j: int, out: Path) -> float:
+        cmd = [sys.executable, "-m", "pipebot", "simulate", mission, "--runs", str(runs), "--jobs", str(j),
+               "--seed", str(first_seed), "--out", str(out), "--json", "--force"]
+        if particles:
+            cmd += ["--particles", str(particles)]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        wall = time.perf_counter() - t0
+        if proc.returncode not in (0, 1):
+            raise SystemExit(f"{' '.join(cmd)} exited {proc.returncode}:\n{proc.stderr}")
+        return wall
+
+    def summaries(out: Path) -> list[dict]:
+        return [cp.without_timing(json.loads((d / "summary.json").read_text()))
+                for d in sorted((out / "runs").iterdir())]
+
+    rounds = []
+    with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
+        for k in range(repeat):
+            a, b = Path(tmp) / f"j1-{k}", Path(tmp) / f"j{jobs}-{k}"
+            t1 = run(1, a)
+            tj = run(jobs, b)
+            agg = json.loads((b / "aggregate.json").read_text())
+            rounds.append({"loadavg_1min": round(os.getloadavg()[0], 2), "jobs_1_s": round(t1, 3),
+                           f"jobs_{jobs}_s": round(tj, 3), "ratio": round(tj / t1, 3),
+                           "identical": summaries(a) == summaries(b) and len(summaries(a)) == runs,
+                           f"jobs_{jobs}_campaign": agg.get("campaign")})
+    best1 = min(r["jobs_1_s"] for r in rounds)
+    bestj = min(r[f"jobs_{jobs}_s"] for r in rounds)
+    return {"rounds": rounds, "best_s": {"jobs_1": best1, f"jobs_{jobs}": bestj},
+            "ratio_best": round(bestj / best1, 3), "identical": all(r["identical"] for r in rounds)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(ROOT / "missions" / "bend-90.yaml"))
@@ -76,7 +123,13 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--particles", type=int, default=None)
     ap.add_argument("--repeat", type=int, default=3, help="rounds of (jobs 1, jobs J), alternated")
+    ap.add_argument("--no-in-process", action="store_true", help="time the whole commands only")
     args = ap.parse_args()
+    command = whole_command(args.mission, args.runs, args.jobs, args.first_seed, args.particles, args.repeat)
+    if args.no_in_process:
+        print(json.dumps({"mission": args.mission, "runs": args.runs, "jobs": args.jobs,
+                          "cpu_count": os.cpu_count(), "whole_command": command}, indent=2))
+        return
 
     loaded = load_mission(args.mission)
     plan = plan_loaded(loaded)
@@ -117,6 +170,7 @@ def main() -> None:
         "ratio_best_wall": round(best_many / best_one, 3),
         "identical": all(r["identical"] for r in rounds),
         "success_rate": agg["success"]["rate"],
+        "whole_command": command,
     }, indent=2))
 
 if __name__ == "__main__":

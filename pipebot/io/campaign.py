@@ -305,18 +305,27 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "N
 
 
 class ProcessExecutor(CampaignExecutor):
-    """``jobs`` local worker processes (:class:`concurrent.futures.ProcessPoolExecutor`).
+    """``jobs`` local compute slots: worker processes (:class:`concurrent.futures.ProcessPoolExecutor`)
+    and, by default (``parent_runs``), this process as one of them.
 
     Workers are started with the ``spawn`` method (``forkserver`` is also accepted): forking a
     parent that runs threads (numba's, the progress bar's) can deadlock. Each worker gets the
     context once, through the pool's initializer, warms up (:func:`warm_up`) and ignores SIGINT
     and SIGTERM: the parent handles them and stops the workers (SIGKILL: nothing of a dropped
     run is kept).
+
+    With ``parent_runs`` (the CLI's ``--jobs J``) the pool has ``J - 1`` processes and this process
+    runs the rest, on a compute thread: it warms up while the workers start (in parallel, on other
+    cores), and a run goes to whichever slot is free first, so the workers' start-up (a few
+    seconds: the interpreter, the imports, the kernels from numba's cache) is never waited for.
+    Short campaigns then take no longer than with ``--jobs 1``, and long ones gain the workers as
+    soon as they are up. A run is the same wherever it runs (its seed decides everything).
     """
 
     kind = "processes"
 
-    def __init__(self, jobs: int, *, start_method: str = "spawn", warm: bool = True):
+    def __init__(self, jobs: int, *, start_method: str = "spawn", warm: bool = True,
+                 parent_runs: bool = True):
         if jobs < 1:
             raise ValueError(f"jobs must be at least 1, got {jobs}")
         if start_method not in ("spawn", "forkserver"):
@@ -324,13 +333,44 @@ class ProcessExecutor(CampaignExecutor):
         self.workers = int(jobs)
         self._method = start_method
         self._warm = warm
+        self._parent_runs = bool(parent_runs)
+        self._n_procs = self.workers - 1 if self._parent_runs else self.workers
         self._pool: cf.ProcessPoolExecutor | None = None
+        self._context: WorkerContext | None = None
+        self._lock = threading.Lock()
+        self._queue: list[tuple[int, cf.Future]] = []
+        self._idle_procs = 0
+        self._parent_idle = False
+        self._wake = threading.Condition(self._lock)
+        self._thread: threading.Thread | None = None
+        self._closed = False
+        #: seconds from start() until each worker process was warm (None while it was not)
+        self.worker_ready_s: list[float] = []
 
     def start(self, context: WorkerContext) -> None:
+        t0 = time.perf_counter()
+        ready = self._start_pool(context) if self._n_procs else []
+        if not self._parent_runs:
+            for f in ready:
+                f.result()
+            self.worker_ready_s = [round(time.perf_counter() - t0, 3)] * len(ready)
+            self._idle_procs = len(ready)
+            return
+        for f in ready:
+            f.add_done_callback(lambda f, t0=t0: self._proc_ready(f, t0))
+        self._context = context
+        if self._warm:
+            warm_up(context)
+        self._thread = threading.Thread(target=self._parent_loop, name="pipebot-campaign-run", daemon=True)
+        with self._lock:
+            self._parent_idle = True
+        self._thread.start()
+
+    def _start_pool(self, context: WorkerContext) -> list[cf.Future]:
         ctx = multiprocessing.get_context(self._method)
-        barrier = ctx.Barrier(self.workers) if self.workers > 1 else None
-        self._pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
-                                            initializer=_init_worker,
+        n = self._n_procs
+        barrier = ctx.Barrier(n) if n > 1 else None
+        self._pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
                                             initargs=(context, barrier, self._warm))
         # The pool starts a process per submission while none is idle: one task per worker
         # starts them all; the barrier holds each until all are warm. SIGINT is blocked while
@@ -344,7 +384,7 @@ class ProcessExecutor(CampaignExecutor):
         saved = {k: os.environ.get(k) for k in _THREAD_VARS}
         os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
         try:
-            ready = [self._pool.submit(_worker_pid) for _ in range(self.workers)]
+            return [self._pool.submit(_worker_pid) for _ in range(n)]
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -353,33 +393,102 @@ class ProcessExecutor(CampaignExecutor):
                     os.environ[k] = v
             if masked:
                 signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
-        for f in ready:
-            f.result()
+
+    def _proc_ready(self, f: cf.Future, t0: float) -> None:
+        if f.cancelled() or f.exception() is not None:
+            return  # a worker that did not start takes no runs (the others and this process do)
+        with self._lock:
+            self.worker_ready_s.append(round(time.perf_counter() - t0, 3))
+            self._idle_procs += 1
+            self._dispatch()
+
+    def _dispatch(self) -> None:
+        """Hand queued runs to free slots (the lock held): idle worker processes, this process."""
+        while self._queue and self._idle_procs > 0 and not self._closed:
+            seed, outer = self._queue.pop(0)
+            if not outer.set_running_or_notify_cancel():
+                continue  # cancelled while queued
+            self._idle_procs -= 1
+            inner = self._pool.submit(_run_in_worker, seed)
+            inner.add_done_callback(lambda f, outer=outer: self._proc_done(f, outer))
+        if self._queue and self._parent_idle:
+            self._wake.notify()
+
+    def _proc_done(self, f: cf.Future, outer: cf.Future) -> None:
+        if f.cancelled():
+            outer.cancel()
+        elif f.exception() is not None:
+            outer.set_exception(f.exception())
+        else:
+            outer.set_result(f.result())
+        with self._lock:
+            self._idle_procs += 1
+            self._dispatch()
+
+    def _parent_loop(self) -> None:
+        while True:
+            with self._lock:
+                while not self._closed and not self._queue:
+                    self._wake.wait()
+                if self._closed:
+                    return
+                seed, outer = self._queue.pop(0)
+                if not outer.set_running_or_notify_cancel():
+                    continue  # cancelled while queued
+                self._parent_idle = False
+            try:
+                out = self._context.run(seed)
+            except BaseException as exc:  # a bug in a run: handed back like a worker's would be
+                outer.set_exception(exc)
+            else:
+                outer.set_result(out)
+            with self._lock:
+                self._parent_idle = True
+                self._dispatch()
 
     def submit(self, seed: int) -> cf.Future:
-        if self._pool is None:
+        if not self._parent_runs:
+            if self._pool is None:
+                raise RuntimeError("ProcessExecutor.submit before start")
+            return self._pool.submit(_run_in_worker, int(seed))
+        if self._thread is None:
             raise RuntimeError("ProcessExecutor.submit before start")
-        return self._pool.submit(_run_in_worker, int(seed))
+        fut: cf.Future = cf.Future()
+        with self._lock:
+            self._queue.append((int(seed), fut))
+            self._dispatch()
+        return fut
 
     def close(self, *, cancel: bool = False) -> None:
+        with self._lock:
+            if cancel:
+                for _, fut in self._queue:
+                    fut.cancel()
+                self._queue.clear()
+            self._closed = True
+            self._wake.notify_all()
+        thread, self._thread = self._thread, None
+        if thread is not None and not cancel:
+            thread.join()  # its current run; on cancel it is dropped (a daemon thread)
         pool, self._pool = self._pool, None
         if pool is None:
             return
-        if not cancel:
+        if not cancel and len(self.worker_ready_s) == self._n_procs:
             pool.shutdown(wait=True)
             return
-        # the workers ignore SIGTERM (it is the parent's to handle): stop them with SIGKILL
+        # a worker still starting when every run is done has none to lose: it is not waited for
+        # (a short campaign would otherwise wait for its start-up). The workers ignore SIGTERM
+        # (it is the parent's to handle): stop them with SIGKILL, and reap them
+        procs = list((getattr(pool, "_processes", None) or {}).values())
         if hasattr(pool, "kill_workers"):  # Python >= 3.14
             pool.kill_workers()
-            return
-        # before 3.14 the pool has no public way to stop running tasks: its processes (ours)
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:  # the runs in flight are dropped: stop their processes now
-            if p.is_alive():
-                p.kill()
+        else:  # before 3.14 the pool has no public way to stop running tasks: its processes (ours)
+            pool.shutdown(wait=False, cancel_futures=True)
+            for p in procs:  # the runs in flight are dropped: stop their processes now
+                if p.is_alive():
+                    p.kill()
         for p in procs:
-            p.join(timeout=10.0)
+            p.join(timeout=5.0)
 
 
 class DaskExecutor(CampaignExecutor):

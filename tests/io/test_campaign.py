@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
 import multiprocessing
 import sys
@@ -196,6 +197,47 @@ def test_process_campaign_equals_inline_and_stops_on_ctrl_c(lab_context, inline_
     agg = cp.aggregate(r.summaries, seeds=r.seeds, interrupted=r.interrupted)
     assert agg["runs_completed"] == 2 and len(agg["seeds_missing"]) == 38 and agg["interrupted"]
 
+
+
+def test_jobs_never_wait_for_a_worker_that_is_still_starting(lab_context, inline_lab, monkeypatch):
+    """With --jobs 2 this process is one of the two slots: if the worker process never gets warm
+    (here: its start-up never ends), every run is still done, by this process, and closing does
+    not wait for the worker; the summaries are the inline ones."""
+    started = []
+
+    def never_ready(self, context):
+        started.append(context)
+        return [cf.Future()]  # a worker whose warm-up never completes
+
+    monkeypatch.setattr(cp.ProcessExecutor, "_start_pool", never_ready)
+    ex = cp.ProcessExecutor(2)
+    r = cp.run_campaign(lab_context, range(3), ex)
+    assert started and not r.interrupted and r.workers == 2 and ex.worker_ready_s == []
+    inline = {o.seed: cp.without_timing(o.summary) for o in inline_lab.outputs}
+    assert {o.seed: cp.without_timing(o.summary) for o in r.outputs} == {s: inline[s] for s in range(3)}
+
+
+def test_a_run_goes_to_the_worker_once_it_is_warm(lab_context, inline_lab, monkeypatch):
+    """A warm worker process takes runs beside this process: here this process's own warm-up is
+    held until the worker is warm, so the first run goes to the worker; every summary is the inline
+    one."""
+    import time
+
+    ex = cp.ProcessExecutor(2)
+    warm = cp.warm_up
+
+    def held_warm_up(context):
+        deadline = time.monotonic() + 300
+        while not ex.worker_ready_s and time.monotonic() < deadline:
+            time.sleep(0.05)
+        warm(context)
+
+    monkeypatch.setattr(cp, "warm_up", held_warm_up)
+    r = cp.run_campaign(lab_context, range(4), ex)
+    assert len(ex.worker_ready_s) == 1 and ex.worker_ready_s[0] > 0
+    inline = {o.seed: cp.without_timing(o.summary) for o in inline_lab.outputs}
+    assert {o.seed: cp.without_timing(o.summary) for o in r.outputs} == {s: inline[s] for s in range(4)}
+    assert not multiprocessing.active_children()
 
 def test_ctrl_c_inline_keeps_the_finished_runs(lab_context):
     calls = []
