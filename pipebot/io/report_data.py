@@ -686,7 +686,7 @@ _KNOWN_RUN_KEYS = {
     "final_distance_to_end_m", "localization_rmse_m", "localization_max_error_m", "switch_errors_m",
     "stabilization_settling_time_s", "max_abs_phi_deg", "max_abs_psi_deg", "velocity_tracking_rmse_m_per_s",
     "energy_wh", "route_length_m", "truth_route_length_m", "n_particles", "localization", "seed",
-    "pipebot_version", "mission_sha256", "configurations",
+    "pipebot_version", "mission_sha256", "configurations", "final_estimate_std_m", "disturbances",
 }
 
 
@@ -769,6 +769,8 @@ def run_table(summary: Mapping, route: RouteData | None) -> list[tuple[str, str]
     fd = num(summary, "final_distance_to_end_m")
     if "final_distance_to_end_m" in summary:
         rows.append(("final distance to end", "–" if fd is None else f"{fd:.3f} m ({fd / INCH_M:.1f} in)"))
+    if "final_estimate_std_m" in summary:
+        rows.append(("final belief spread (1σ)", _mm(num(summary, "final_estimate_std_m"))))
     rows.append(("localization RMSE", _mm(num(summary, "localization_rmse_m"))))
     rows.append(("localization max error", _mm(num(summary, "localization_max_error_m"))))
     errs = [(i, e) for i, e in enumerate(switch_errors(summary)) if e is not None]
@@ -792,6 +794,8 @@ def run_table(summary: Mapping, route: RouteData | None) -> list[tuple[str, str]
         n = summary.get("n_particles")
         rows.append(("localization", str(summary.get("localization"))
                      + (f" ({n} particles)" if isinstance(n, int) and n > 0 else "")))
+    if "disturbances" in summary:
+        rows.append(("world disturbances", "on (joints, traction, turbulence)" if summary["disturbances"] else "off"))
     rows.append(("seed", str(summary.get("seed", "–"))))
     rows.append(("pipebot version", str(summary.get("pipebot_version", "–"))))
     if summary.get("mission_sha256"):

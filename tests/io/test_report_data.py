@@ -375,3 +375,14 @@ def test_folder_kind(runs, tmp_path):
     assert rd.folder_kind(tmp_path) is None and rd.folder_kind(tmp_path / "nothing") is None
     _copy(runs["camp"], tmp_path / "suite" / "a")
     assert rd.folder_kind(tmp_path / "suite") == "suite"
+
+
+def test_the_run_table_names_every_field_the_simulator_writes():
+    """Every field of today's summary has a labelled row (a raw key is for a newer pipebot's)."""
+    summary = {"success": True, "pipebot_version": "0.1.0", "final_estimate_std_m": 0.0023,
+               "disturbances": True, "seed": 3, "newer_field": 1}
+    rows = dict(rd.run_table(summary, None))
+    assert rows["final belief spread (1σ)"] == "2.3 mm"
+    assert rows["world disturbances"].startswith("on")
+    assert "final_estimate_std_m" not in rows and "disturbances" not in rows
+    assert rows["newer_field"] == "1"

@@ -237,7 +237,7 @@ class WorldSide:
         st.x[:] = s.out_x[r]
         self.tick = self._batch_start_tick + self._ticks_to(r)
         self.left = self.period_ticks
-        wheel_counts = tuple(int(c) for c in s.out_counts[r] - self._counts)
+        wheel_counts = tuple((s.out_counts[r] - self._counts).tolist())
         self._counts[:] = s.out_counts[r]
         self._draw_at += 1
         self._delivered = r + 1
