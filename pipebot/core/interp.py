@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pipebot.core._jit import njit
 
-__all__ = ["interp_at", "interval"]
+__all__ = ["interp_at", "interp_hinted", "interval"]
 
 
 @njit
@@ -57,3 +57,11 @@ def interp_at(xp, fp, j, x):
         if out != out and y0 == y1:
             out = y0
     return out
+
+
+@njit
+def interp_hinted(xp, fp, x, hint):
+    """:func:`interval` then :func:`interp_at` in one compiled call (a scalar look-up from Python
+    pays one dispatch, not two): returns ``(numpy.interp(x, xp, fp), j)``, ``j`` the next hint."""
+    j = interval(xp, x, hint)
+    return interp_at(xp, fp, j, x), j

@@ -22,7 +22,7 @@ import numpy as np
 from pipebot import __version__
 from pipebot.core import metrics
 from pipebot.core.geometry.route import ConfigType
-from pipebot.core.interp import interp_at, interval
+from pipebot.core.interp import interp_hinted
 from pipebot.core.loop.result import PHASE_STOP, PHASE_TRACK
 from pipebot.core.loop.ticks import Event
 from pipebot.core.outcomes import FAILURE_OF_EVENT, Failure
@@ -105,8 +105,8 @@ class Evaluation:
 
     def truth_to_map_s(self, s_true_m: float) -> float:
         """The robot's true position as a map arc length (a scalar look-up with a hint)."""
-        self._j_map = interval(self._truth_breaks, s_true_m, self._j_map)
-        return interp_at(self._truth_breaks, self._map_breaks, self._j_map, s_true_m)
+        value, self._j_map = interp_hinted(self._truth_breaks, self._map_breaks, s_true_m, self._j_map)
+        return value
 
     def final_distance_to_end_m(self, s_true_m: float) -> float:
         """From the robot's front to the truth route's end [m]."""

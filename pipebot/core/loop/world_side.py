@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,8 +43,7 @@ SLIP_BURST_DURATION_S = 1.0
 SLIP_BURST_ODOMETRY_GAIN = 1.3  # wheels spin: the encoders read 30 % more than the robot moves
 
 
-@dataclass(frozen=True)
-class Reading:
+class Reading(NamedTuple):
     """What the robot's sensors report at the end of one reading period, and nothing else.
 
     ``odometry_m``: the encoders' distance since the last reading (the controller's vote of the
@@ -53,7 +53,8 @@ class Reading:
     axes [rad]; ``accel_m_per_s2``: the IMU's mean specific force over the period in the body
     frame (x forward, y left, z up); ``wheel_counts``: each wheel's encoder counts over the period
     (int, wheels 1-3: a wheel off the wall over a branch opening spins apart from the others).
-    ``tick`` counts the controller's ticks (its clock).
+    ``tick`` counts the controller's ticks (its clock). Immutable (a named tuple: one is made per
+    reading, 55 000 on the 1 km mission, at a third of a frozen dataclass's cost).
     """
 
     tick: int
@@ -139,7 +140,9 @@ class WorldSide:
         x = self.stepper.x
         self.sensing.counts[:] = [encoder_count(float(x[X.ANGLE1 + i]), self.encoder.counts_per_rad)
                                   for i in range(3)]
-        self._counts = self.sensing.counts.copy()  # after the last reading delivered
+        self._counts = self.sensing.counts.tolist()  # after the last reading delivered
+        self._batch_lists: tuple[list, list, list, list] = ([], [], [], [])
+        self._kidnap_pending = False
         self._draws = np.zeros((0, len(self.rangers), 4))
         self._draw_at = 0
         self.tick = 0
@@ -218,6 +221,10 @@ class WorldSide:
         s.counts[:] = self._counts
         done_r, part, event = st.run_readings(command, self.period_ticks, self.left, n,
                                               self.rng_plant, s, self._draws[self._draw_at:self._draw_at + n])
+        # the batch's readings as Python numbers, once (deliver hands them out one by one)
+        self._batch_lists = (s.out_delta[:done_r].tolist(), s.out_counts[:done_r].tolist(),
+                             s.out_imu[:done_r].tolist(), s.out_exp0[:done_r].tolist())
+        self._kidnap_pending = bool(s.kidnap[0] >= 0)
         self._batch_n = done_r
         self._batch_end = (st.x.copy(), st.cs.copy(), st.volts.copy())
         self._batch_event = (part, event)
@@ -233,20 +240,23 @@ class WorldSide:
         """The batch's reading ``r`` (in order): the world is set to its state, the faults of that
         reading applied. Returns the reading and what the world did."""
         s = self.sensing
-        st = self.stepper
-        st.x[:] = s.out_x[r]
-        self.tick = self._batch_start_tick + self._ticks_to(r)
+        self.stepper.x[:] = s.out_x[r]
+        self.tick = self._batch_start_tick + self._first_left + r * self.period_ticks
         self.left = self.period_ticks
-        wheel_counts = tuple((s.out_counts[r] - self._counts).tolist())
-        self._counts[:] = s.out_counts[r]
+        deltas, counts, imus, exp0 = self._batch_lists
+        c = counts[r]
+        p = self._counts
+        wheel_counts = (c[0] - p[0], c[1] - p[1], c[2] - p[2])
+        self._counts = c
         self._draw_at += 1
         self._delivered = r + 1
         events = []
-        if s.kidnap[3] == r + 1 and s.kidnap[0] >= 0:
+        if self._kidnap_pending and s.kidnap[3] == r + 1 and s.kidnap[0] >= 0:
             s.kidnap[0] = -1.0  # done: no more kidnaps
+            self._kidnap_pending = False
             events.append(WorldEvent(self.tick, "kidnap",
                                      f"robot moved to s = {s.kidnap[1]:.2f} m without telling it"))
-        delta = float(s.out_delta[r])
+        delta = deltas[r]
         rate = self._slip_rate
         if rate > 0 and self.tick > self._slip_until_tick:
             if self.rng_faults.random() < rate * abs(delta):
@@ -254,10 +264,10 @@ class WorldSide:
                 events.append(WorldEvent(self.tick, "slip_burst", "wheel-slip burst: odometry reads long"))
         if self.tick <= self._slip_until_tick:
             delta *= SLIP_BURST_ODOMETRY_GAIN
-        imu = s.out_imu[r].tolist()
+        imu = imus[r]
         reading = Reading(self.tick, delta, s.out_z[r].copy(), (imu[0], imu[1], imu[2]),
                           (imu[3], imu[4], imu[5]), wheel_counts)
-        self.delivered_expected_range_m = float(s.out_exp0[r])
+        self.delivered_expected_range_m = exp0[r]
         return reading, events
 
     def rewind(self) -> None:
