@@ -32,7 +32,7 @@ from pipebot.core.localization.layout import approach_window
 from pipebot.core.loop.result import PHASE_CONFIG, PHASE_STOP, PHASE_TRACK
 from pipebot.core.robot.commands import Phase1, Phase2, Stop
 from pipebot.core.robot.constants import attitude_lag_s
-from pipebot.core.robot.plant import opening_edge_m
+from pipebot.core.robot.wheels import opening_edge_m
 
 STOP_APPROACH_M = 1.0  # hand over to the stop controller this far before the stop point
 SWITCH_MAX_STD_M = 1.5  # the supervisor acts only on a belief at least this concentrated
@@ -371,7 +371,7 @@ class RobotSide:
         cent) would begin it decimetres away and jam; the robot feels for the opening instead: the
         wheel that reaches the branch's bore first comes off the wall, spins apart from the other
         two and the body yaws (:func:`_opening_felt`), which places the robot at the bore's edge
-        (:func:`pipebot.core.robot.plant.opening_edge_m`: its own wheel geometry) and begins the
+        (:func:`pipebot.core.robot.wheels.opening_edge_m`: its own wheel geometry) and begins the
         turn there. It does so only where that cue cannot be another fitting's: with another
         fitting of the map within the search reach, or with the belief past the fitting and
         nothing felt, the robot stops before guessing (``uncertain`` / ``map_mismatch``: safe

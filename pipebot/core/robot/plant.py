@@ -62,17 +62,18 @@ import numpy as np
 
 from pipebot.core._jit import njit
 from pipebot.core.geometry.frames import SIDES_LU, side_lu
+from pipebot.core.robot.wheels import (
+    WHEEL_ANGLES_RAD,
+    WHEEL_DIR_L,
+    WHEEL_DIR_U,
+    opening_half_length,
+)
 from pipebot.mission.robot import Robot
 from pipebot.units import G_M_PER_S2, RHO_WATER_KG_PER_M3
 
-N_WHEELS = 3
-WHEEL_ANGLES_RAD = np.radians([0.0, 120.0, 240.0])
 #: moment arms per unit contact radius (Eq. 2 about phi, symmetric Eq. 3 about psi)
 C_PHI = -np.sin(WHEEL_ANGLES_RAD)
 C_PSI = np.cos(WHEEL_ANGLES_RAD)
-#: radial direction of each wheel in the route's (l, u) cross-section axes
-WHEEL_DIR_L = np.sin(WHEEL_ANGLES_RAD)
-WHEEL_DIR_U = -np.cos(WHEEL_ANGLES_RAD)
 # the same as tuples: compile-time constants inside the kernels
 _CPHI = tuple(float(c) for c in C_PHI)
 _CPSI = tuple(float(c) for c in C_PSI)
@@ -438,32 +439,6 @@ def wheel_contact(tab, k, s, rho, i):
             return 0.0
     return 1.0
 
-
-@njit(inline=True)
-def opening_half_length(rho, half_d, wl, wu, ol, ou):
-    """Half the length along the pipe over which a wheel in direction ``(wl, wu)`` at contact radius
-    ``rho`` is over a branch opening of radius ``half_d`` in direction ``(ol, ou)``; -1.0 when its
-    contact line misses the opening (the circle of the branch's bore on the run's wall, seen as a
-    chord at the wheel's lateral offset from the branch axis)."""
-    cosd = wl * ol + wu * ou
-    if cosd <= 0.0:
-        return -1.0
-    lat = rho * math.sqrt(max(0.0, 1.0 - cosd * cosd))
-    if lat >= half_d:
-        return -1.0
-    return math.sqrt(half_d * half_d - lat * lat)
-
-
-def opening_edge_m(length_m: float, diameter_m: float, direction_lu) -> float:
-    """Where the first wheel meets a branch opening, from the upstream face of a tee or cross of body
-    length ``length_m`` (= the branch's bore) in a run of ``diameter_m``, the branch toward
-    ``direction_lu``: the robot's own geometry (:func:`wheel_contact`), used by the robot side to
-    place itself when it feels a wheel come off the wall. ``length_m / 2`` if no wheel meets it."""
-    half_d = 0.5 * length_m
-    ol, ou = direction_lu
-    reach = max(opening_half_length(0.5 * diameter_m, half_d, float(WHEEL_DIR_L[i]), float(WHEEL_DIR_U[i]),
-                                    float(ol), float(ou)) for i in range(N_WHEELS))
-    return half_d - max(reach, 0.0)
 
 
 @njit

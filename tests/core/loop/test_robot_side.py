@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from pipebot.core.loop.robot_side import RobotConfig, RobotSide
@@ -63,7 +61,7 @@ def test_a_mapped_turn_the_imu_does_not_feel_stops_the_robot_with_map_mismatch()
             continue  # after the switch the error check never completes: nothing turns
         reading = arg
         if phase2_odo is not None:
-            reading = dataclasses.replace(reading, gyro_rad=(reading.gyro_rad[0], 0.0, 0.0))
+            reading = reading._replace(gyro_rad=(reading.gyro_rad[0], 0.0, 0.0))
         odo += reading.odometry_m
         got = robot.on_reading(reading)
         decisions += got

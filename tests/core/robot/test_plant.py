@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pipebot.core.geometry.route import PieceSpec, compile_route
-from pipebot.core.robot import body, plant
+from pipebot.core.robot import body, plant, wheels
 from pipebot.core.robot.disturbances import NO_TURBULENCE
 from pipebot.mission.robot import Robot
 
@@ -186,11 +186,11 @@ def test_the_first_wheel_meets_a_branch_bore_where_the_contact_model_says():
     at (D/2)(1 - cos 30 deg) from the face; a branch below meets the bottom wheel at the face; a
     bore no wheel's line crosses leaves half the body length. The plant's contact switches there."""
     d = D14
-    edge = plant.opening_edge_m(d, d, (1.0, 0.0))  # left
+    edge = wheels.opening_edge_m(d, d, (1.0, 0.0))  # left
     assert edge == pytest.approx(0.5 * d * (1.0 - math.sqrt(3.0) / 2.0))
-    assert plant.opening_edge_m(d, d, (0.0, -1.0)) == pytest.approx(0.0)  # down: the bottom wheel
+    assert wheels.opening_edge_m(d, d, (0.0, -1.0)) == pytest.approx(0.0)  # down: the bottom wheel
     # a narrow bore up: the two upper wheels sit 60 deg off it, their lines (d/2) sin 60 away: missed
-    assert plant.opening_edge_m(0.5 * d, d, (0.0, 1.0)) == pytest.approx(0.25 * d)
+    assert wheels.opening_edge_m(0.5 * d, d, (0.0, 1.0)) == pytest.approx(0.25 * d)
     route = compile_route([PieceSpec("straight", "r[0]", length_m=1.0, diameter_m=d),
                            PieceSpec("tee", "r[1]", exit="run", branch_side="left"),
                            PieceSpec("straight", "r[2]", length_m=1.0), PieceSpec("end", "r[3]")])
