@@ -56,6 +56,12 @@ TIMING_FIELDS = ("wall_time_s", "realtime_factor")
 WARM_UP_SIM_S = 0.5
 #: how long a worker waits for the others to be warm before it starts taking runs anyway
 WARM_UP_TIMEOUT_S = 600.0
+#: ``--jobs J`` starts worker processes only for a campaign whose estimated compute is at least this
+#: long: a worker takes 2-4 s to start here and ~0.3 s to stop, so a shorter one is faster alone
+WORKERS_PAY_S = 6.0
+#: the real-time factor the estimate assumes (the loop runs 700-2500x real time on this machine's
+#: missions; the estimate only has to tell seconds from minutes)
+ESTIMATE_REALTIME_FACTOR = 1500.0
 
 
 # ---------------------------------------------------------------------------------------- one run
@@ -201,6 +207,14 @@ def warm_up(context: WorkerContext) -> None:
     advance(sim, WARM_UP_SIM_S)
 
 
+def estimated_compute_s(context: WorkerContext, n_runs: int) -> float:
+    """A rough estimate of a campaign's compute [s]: ``n_runs`` times the route's length over the
+    cruise speed (the simulated time of a run, without its stops and turns) over
+    :data:`ESTIMATE_REALTIME_FACTOR`."""
+    plan = plan_from_text(context.mission_text, context.file)
+    return n_runs * float(plan.estimated_duration_s) / ESTIMATE_REALTIME_FACTOR
+
+
 def _run_task(context: WorkerContext, seed: int) -> RunOutput:
     """Module-level (picklable by reference) task for remote executors."""
     return context.run(seed)
@@ -221,7 +235,8 @@ class CampaignExecutor:
     kind = "abstract"
     workers = 1
 
-    def start(self, context: WorkerContext) -> None:
+    def start(self, context: WorkerContext, n_runs: int | None = None) -> None:
+        """Get ready for the campaign's ``n_runs`` runs (None: not known)."""
         raise NotImplementedError
 
     @property
@@ -251,7 +266,7 @@ class InlineExecutor(CampaignExecutor):
         self._context: WorkerContext | None = None
         self._warm = warm
 
-    def start(self, context: WorkerContext) -> None:
+    def start(self, context: WorkerContext, n_runs: int | None = None) -> None:
         self._context = context
         if self._warm:
             warm_up(context)
@@ -325,7 +340,7 @@ class ProcessExecutor(CampaignExecutor):
     kind = "processes"
 
     def __init__(self, jobs: int, *, start_method: str = "spawn", warm: bool = True,
-                 parent_runs: bool = True):
+                 parent_runs: bool = True, workers_pay_s: float = WORKERS_PAY_S):
         if jobs < 1:
             raise ValueError(f"jobs must be at least 1, got {jobs}")
         if start_method not in ("spawn", "forkserver"):
@@ -335,6 +350,10 @@ class ProcessExecutor(CampaignExecutor):
         self._warm = warm
         self._parent_runs = bool(parent_runs)
         self._n_procs = self.workers - 1 if self._parent_runs else self.workers
+        self._workers_pay_s = float(workers_pay_s)
+        self._alone = False  # this process runs every run, on the main thread (no worker pays)
+        #: worker processes started (none for a campaign too short to pay for them)
+        self.workers_started = 0
         self._pool: cf.ProcessPoolExecutor | None = None
         self._context: WorkerContext | None = None
         self._lock = threading.Lock()
@@ -347,9 +366,18 @@ class ProcessExecutor(CampaignExecutor):
         #: seconds from start() until each worker process was warm (None while it was not)
         self.worker_ready_s: list[float] = []
 
-    def start(self, context: WorkerContext) -> None:
+    def start(self, context: WorkerContext, n_runs: int | None = None) -> None:
         t0 = time.perf_counter()
+        if (self._parent_runs and n_runs is not None
+                and (n_runs <= 1 or estimated_compute_s(context, n_runs) < self._workers_pay_s)):
+            # too short for a worker to pay for its start-up: this process runs them, as --jobs 1
+            self._alone = True
+            self._context = context
+            if self._warm:
+                warm_up(context)
+            return
         ready = self._start_pool(context) if self._n_procs else []
+        self.workers_started = len(ready)
         if not self._parent_runs:
             for f in ready:
                 f.result()
@@ -447,13 +475,20 @@ class ProcessExecutor(CampaignExecutor):
                 self._dispatch()
 
     def submit(self, seed: int) -> cf.Future:
+        if self._alone:
+            fut: cf.Future = cf.Future()
+            try:
+                fut.set_result(self._context.run(int(seed)))
+            except Exception as exc:  # a bug in a run: handed back like a worker's would be
+                fut.set_exception(exc)
+            return fut
         if not self._parent_runs:
             if self._pool is None:
                 raise RuntimeError("ProcessExecutor.submit before start")
             return self._pool.submit(_run_in_worker, int(seed))
         if self._thread is None:
             raise RuntimeError("ProcessExecutor.submit before start")
-        fut: cf.Future = cf.Future()
+        fut = cf.Future()
         with self._lock:
             self._queue.append((int(seed), fut))
             self._dispatch()
@@ -531,7 +566,7 @@ class DaskExecutor(CampaignExecutor):
         except (OSError, TimeoutError, ValueError) as exc:
             raise PipebotError(f"cannot reach the Dask scheduler at {self._address}: {exc}") from None
 
-    def start(self, context: WorkerContext) -> None:
+    def start(self, context: WorkerContext, n_runs: int | None = None) -> None:
         self.connect()
         self._context_future = self._client.scatter(context, broadcast=True, hash=False)
         self._executor = self._client.get_executor(pure=False)
@@ -659,7 +694,7 @@ def run_campaign(context: WorkerContext, seeds: Iterable[int], executor: Campaig
     t_started = None
     ok = False
     try:
-        executor.start(context)
+        executor.start(context, len(seeds))
         t_started = time.perf_counter()
         if on_started is not None:
             on_started()

@@ -416,6 +416,7 @@ def run_campaign_to(
                 "executor": result.executor, "workers": result.workers,
                 "scheduler": scheduler, "startup_s": round(result.startup_s, 3),
                 "wall_time_s": round(result.wall_time_s, 3), "shutdown_s": round(result.shutdown_s, 3),
+                "workers_started": getattr(executor, "workers_started", None),
                 "worker_ready_s": list(getattr(executor, "worker_ready_s", [])) or None,
             })
             run_dir = kept = None

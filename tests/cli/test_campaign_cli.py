@@ -35,10 +35,9 @@ def _runs(out):
 
 @pytest.mark.slow
 def test_runs_do_not_depend_on_jobs(tmp_path):
-    """--jobs 1 (this process) and --jobs 2 (two worker processes): the same per-run summaries.
-
-    Slow only because two fresh worker processes import pipebot and its dependencies (~3-7 s).
-    """
+    """--jobs 1 and --jobs 2: the same per-run summaries. Four lab runs are too short to pay for a
+    worker process (the campaign's estimate): --jobs 2 runs them here, as --jobs 1 does (the worker
+    path through the command line: the Ctrl-C test below)."""
     args = ["simulate", LAB, "--runs", "4", "--seed", "7", "--particles", "300"]
     one = runner.invoke(app, [*args, "--jobs", "1", "--out", str(tmp_path / "j1")])
     two = runner.invoke(app, [*args, "--jobs", "2", "--out", str(tmp_path / "j2")])
@@ -51,7 +50,7 @@ def test_runs_do_not_depend_on_jobs(tmp_path):
     agg1 = json.loads((tmp_path / "j1" / "aggregate.json").read_text())
     agg2 = json.loads((tmp_path / "j2" / "aggregate.json").read_text())
     assert agg1["campaign"]["executor"] == "inline" and agg2["campaign"]["executor"] == "processes"
-    assert agg2["campaign"]["workers"] == 2
+    assert agg2["campaign"]["workers"] == 2 and agg2["campaign"]["workers_started"] == 0
     agg1.pop("campaign"), agg2.pop("campaign")
     assert agg1 == agg2
     # what the aggregate says follows from the run summaries
@@ -146,7 +145,8 @@ def test_scheduler_runs_on_a_dask_cluster(tmp_path):
 def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path, sig):
     """SIGINT to the whole process group, as a terminal's Ctrl-C sends it; SIGTERM, as systemd does."""
     out = tmp_path / "c"
-    proc = subprocess.Popen([sys.executable, "-m", "pipebot", "simulate", LAB, "--runs", "200", "--jobs", "2",
+    # 1000 runs: long enough (by the campaign's estimate) for --jobs 2 to start its worker process
+    proc = subprocess.Popen([sys.executable, "-m", "pipebot", "simulate", LAB, "--runs", "1000", "--jobs", "2",
                              "--particles", "300", "--out", str(out)], start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -163,7 +163,8 @@ def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path, sig):
     assert "Traceback" not in stderr and "interrupted" in stderr
     agg = json.loads((out / "aggregate.json").read_text())
     written = sorted(d.name for d in (out / "runs").iterdir())
-    assert agg["interrupted"] and 2 <= agg["runs_completed"] < 200
-    assert agg["runs_completed"] == len(written) == 200 - len(agg["seeds_missing"])
+    assert agg["interrupted"] and 2 <= agg["runs_completed"] < 1000
+    assert agg["campaign"]["workers_started"] == 1
+    assert agg["runs_completed"] == len(written) == 1000 - len(agg["seeds_missing"])
     assert all((out / "runs" / d / "summary.json").is_file() for d in written)
     assert not (out / ".pipebot-claim").exists()

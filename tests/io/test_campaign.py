@@ -186,7 +186,7 @@ def test_process_campaign_equals_inline_and_stops_on_ctrl_c(lab_context, inline_
         if len(seen) == 2:
             raise KeyboardInterrupt
 
-    r = cp.run_campaign(lab_context, range(40), cp.ProcessExecutor(2), on_result=on_result)
+    r = cp.run_campaign(lab_context, range(40), cp.ProcessExecutor(2, workers_pay_s=0.0), on_result=on_result)
     assert r.interrupted and r.executor == "processes" and r.workers == 2
     assert len(r.outputs) == 2 and sorted(seen) == [o.seed for o in r.outputs]
     assert not multiprocessing.active_children()  # the workers are gone
@@ -210,7 +210,7 @@ def test_jobs_never_wait_for_a_worker_that_is_still_starting(lab_context, inline
         return [cf.Future()]  # a worker whose warm-up never completes
 
     monkeypatch.setattr(cp.ProcessExecutor, "_start_pool", never_ready)
-    ex = cp.ProcessExecutor(2)
+    ex = cp.ProcessExecutor(2, workers_pay_s=0.0)
     r = cp.run_campaign(lab_context, range(3), ex)
     assert started and not r.interrupted and r.workers == 2 and ex.worker_ready_s == []
     inline = {o.seed: cp.without_timing(o.summary) for o in inline_lab.outputs}
@@ -223,7 +223,7 @@ def test_a_run_goes_to_the_worker_once_it_is_warm(lab_context, inline_lab, monke
     one."""
     import time
 
-    ex = cp.ProcessExecutor(2)
+    ex = cp.ProcessExecutor(2, workers_pay_s=0.0)
     warm = cp.warm_up
 
     def held_warm_up(context):
@@ -238,6 +238,20 @@ def test_a_run_goes_to_the_worker_once_it_is_warm(lab_context, inline_lab, monke
     inline = {o.seed: cp.without_timing(o.summary) for o in inline_lab.outputs}
     assert {o.seed: cp.without_timing(o.summary) for o in r.outputs} == {s: inline[s] for s in range(4)}
     assert not multiprocessing.active_children()
+
+
+def test_a_campaign_too_short_for_a_worker_runs_here_alone(lab_context, inline_lab, monkeypatch):
+    """Four lab runs are estimated at well under a second of compute (``estimated_compute_s``):
+    --jobs 2 starts no worker process and runs them on this thread, as --jobs 1 does."""
+    assert cp.estimated_compute_s(lab_context, 4) < cp.WORKERS_PAY_S
+    monkeypatch.setattr(cp.ProcessExecutor, "_start_pool", lambda self, context: pytest.fail("a worker"))
+    ex = cp.ProcessExecutor(2)
+    r = cp.run_campaign(lab_context, range(4), ex)
+    assert ex.workers_started == 0 and r.workers == 2 and not multiprocessing.active_children()
+    inline = {o.seed: cp.without_timing(o.summary) for o in inline_lab.outputs}
+    assert {o.seed: cp.without_timing(o.summary) for o in r.outputs} == inline
+    # the estimate grows with the runs: 1000 of them would start the worker
+    assert cp.estimated_compute_s(lab_context, 1000) > cp.WORKERS_PAY_S
 
 def test_ctrl_c_inline_keeps_the_finished_runs(lab_context):
     calls = []
