@@ -333,8 +333,9 @@ class ProcessExecutor(CampaignExecutor):
     runs the rest, on a compute thread: it warms up while the workers start (in parallel, on other
     cores), and a run goes to whichever slot is free first, so the workers' start-up (a few
     seconds: the interpreter, the imports, the kernels from numba's cache) is never waited for.
-    Short campaigns then take no longer than with ``--jobs 1``, and long ones gain the workers as
-    soon as they are up. A run is the same wherever it runs (its seed decides everything).
+    A campaign whose estimated compute (:func:`estimated_compute_s`) is under ``workers_pay_s``
+    starts no worker: it runs as ``--jobs 1`` does (an :class:`InlineExecutor`). A run is the same
+    wherever it runs (its seed decides everything).
     """
 
     kind = "processes"
@@ -351,7 +352,7 @@ class ProcessExecutor(CampaignExecutor):
         self._parent_runs = bool(parent_runs)
         self._n_procs = self.workers - 1 if self._parent_runs else self.workers
         self._workers_pay_s = float(workers_pay_s)
-        self._alone = False  # this process runs every run, on the main thread (no worker pays)
+        self._inline: InlineExecutor | None = None  # every run here (no worker would pay)
         #: worker processes started (none for a campaign too short to pay for them)
         self.workers_started = 0
         self._pool: cf.ProcessPoolExecutor | None = None
@@ -371,10 +372,8 @@ class ProcessExecutor(CampaignExecutor):
         if (self._parent_runs and n_runs is not None
                 and (n_runs <= 1 or estimated_compute_s(context, n_runs) < self._workers_pay_s)):
             # too short for a worker to pay for its start-up: this process runs them, as --jobs 1
-            self._alone = True
-            self._context = context
-            if self._warm:
-                warm_up(context)
+            self._inline = InlineExecutor(warm=self._warm)
+            self._inline.start(context, n_runs)
             return
         ready = self._start_pool(context) if self._n_procs else []
         self.workers_started = len(ready)
@@ -382,7 +381,6 @@ class ProcessExecutor(CampaignExecutor):
             for f in ready:
                 f.result()
             self.worker_ready_s = [round(time.perf_counter() - t0, 3)] * len(ready)
-            self._idle_procs = len(ready)
             return
         for f in ready:
             f.add_done_callback(lambda f, t0=t0: self._proc_ready(f, t0))
@@ -475,20 +473,15 @@ class ProcessExecutor(CampaignExecutor):
                 self._dispatch()
 
     def submit(self, seed: int) -> cf.Future:
-        if self._alone:
-            fut: cf.Future = cf.Future()
-            try:
-                fut.set_result(self._context.run(int(seed)))
-            except Exception as exc:  # a bug in a run: handed back like a worker's would be
-                fut.set_exception(exc)
-            return fut
+        if self._inline is not None:
+            return self._inline.submit(seed)
         if not self._parent_runs:
             if self._pool is None:
                 raise RuntimeError("ProcessExecutor.submit before start")
             return self._pool.submit(_run_in_worker, int(seed))
         if self._thread is None:
             raise RuntimeError("ProcessExecutor.submit before start")
-        fut = cf.Future()
+        fut: cf.Future = cf.Future()
         with self._lock:
             self._queue.append((int(seed), fut))
             self._dispatch()

@@ -158,6 +158,14 @@ class RobotSide:
         self._visible = [bool(m.filter.use_ranger) and self._config_visible(map_table, i)
                          for i in range(len(self.ct) - 1)]
         self._turning = [e.action.is_turn for e in self.ct]
+        # each fitting's nearest other fitting of the map (the one before or after it along the
+        # route) and the gap between them [m]: a cue felt within that of a fitting could be the other's
+        fittings = self.ct[:-1]
+        self._nearest_other = [
+            min([(e.s_m - (o.s_m + o.length_m), o) for o in fittings[max(0, i - 1):i]]
+                + [(o.s_m - (e.s_m + e.length_m), o) for o in fittings[i + 1:i + 2]],
+                key=lambda g: g[0], default=(math.inf, None))
+            for i, e in enumerate(fittings)]
         end = self.ct[-1]
         self._blind_end = (end.type is ConfigType.END and end.end_kind != "open"
                            and not (bool(m.filter.use_ranger) and self._config_visible(map_table, end.index)))
@@ -271,10 +279,10 @@ class RobotSide:
         if e.type is ConfigType.END:
             # the approach begins once the mean reaches it, however wide the belief: on a long
             # open-ended run nothing narrows it, and driving on is never the safer choice
-            if mean >= self._stop_at(std) - STOP_APPROACH_M:
-                self.target = Target(PHASE_STOP, Stop(self._stop_at(std), mean, self.cruise).as_array(), self.k)
-                self._decide(tick, "stop", f"stop: {self.config.controller.standoff_m:.3f} m before the end",
-                             e.index)
+            stop_at = self._stop_at(std)
+            if mean >= stop_at - STOP_APPROACH_M:
+                self.target = Target(PHASE_STOP, Stop(stop_at, mean, self.cruise).as_array(), self.k)
+                self._decide(tick, "stop", f"stop: {self.aimed_standoff_m:.3f} m before the end", e.index)
             return
         if std > SWITCH_MAX_STD_M:
             return  # a diffuse belief (e.g. just after a recovery injection) decides nothing
@@ -386,13 +394,12 @@ class RobotSide:
                 self._begin_phase2(e, lo, mean, True, "", tick)
             return
         reach = TURN_CUE_SEARCH_M + 3.0 * std
-        others = [o for o in self.ct[:-1] if o.index != e.index
-                  and o.s_m - reach <= e.s_m + e.length_m and o.s_m + o.length_m >= e.s_m - reach]
-        if others:
+        gap, other = self._nearest_other[self.k]
+        if gap <= reach:
             self._safe_stop(tick, e, "uncertain", f"{e.label} ({e.type.value}, {e.action.value}) cannot be "
                             f"seen before the turn, the position is known only to +-{std:.2f} m (1 sigma; "
-                            f"a turn needs {UNSEEN_TEE_MAX_STD_M:.2f} m), and {others[0].label} "
-                            f"({others[0].type.value}) lies within that reach: a wheel felt coming off the "
+                            f"a turn needs {UNSEEN_TEE_MAX_STD_M:.2f} m), and {other.label} "
+                            f"({other.type.value}) lies within that reach: a wheel felt coming off the "
                             "wall could be either")
             return
         settled = (tick - self._last_switch_tick) * self.dt_s >= TURN_CUE_QUIET_S
