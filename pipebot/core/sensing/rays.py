@@ -158,13 +158,7 @@ def _tube_intervals(rows, prim, ox, oy, oz, dx, dy, dz, t_max, fs, iw, m, k):
             lo_w, hi_w = lo_r, hi_r
         else:
             lo_w, hi_w = _BIG, -_BIG
-        a = max(lo_w, sa)
-        b = min(hi_w, sb)
-        if b > a:
-            fs[k], fs[m + k], iw[m + k] = a, b, prim
-            iw[k] = CODE_WALL if hi_w < sb else scode
-            k += 1
-        return k
+        return _clip_append(fs, iw, m, k, prim, lo_w, hi_w, sa, sb, scode)
     # Cone frustum: qa may be negative (inside outside the roots): up to two intervals.
     neg_a = qa < -1e-14
     pos_a = qa > 1e-14
@@ -181,15 +175,21 @@ def _tube_intervals(rows, prim, ox, oy, oz, dx, dy, dz, t_max, fs, iw, m, k):
         second_lo, second_hi = hi_r, _BIG
     else:
         second_lo, second_hi = _BIG, -_BIG
-    for col in range(2):
-        lo_w = first_lo if col == 0 else second_lo
-        hi_w = first_hi if col == 0 else second_hi
-        a = max(lo_w, sa)
-        b = min(hi_w, sb)
-        if b > a:
-            fs[k], fs[m + k], iw[m + k] = a, b, prim
-            iw[k] = CODE_WALL if hi_w < sb else scode
-            k += 1
+    k = _clip_append(fs, iw, m, k, prim, first_lo, first_hi, sa, sb, scode)
+    return _clip_append(fs, iw, m, k, prim, second_lo, second_hi, sa, sb, scode)
+
+
+@njit(inline=True, refcount=False)
+def _clip_append(fs, iw, m, k, prim, lo_w, hi_w, sa, sb, scode):
+    """Clip the wall interval ``(lo_w, hi_w)`` of a ray to the slab ``(sa, sb)`` and append it as
+    candidate ``k`` (its entry in ``fs[k]``, exit in ``fs[m + k]``, its primitive and how it ends:
+    at the wall, or at the slab's face ``scode``) when it is not empty. Returns the new count."""
+    a = max(lo_w, sa)
+    b = min(hi_w, sb)
+    if b > a:
+        fs[k], fs[m + k], iw[m + k] = a, b, prim
+        iw[k] = CODE_WALL if hi_w < sb else scode
+        k += 1
     return k
 
 
