@@ -67,27 +67,25 @@ def carry_frame(t, left, up, t_new):
 def route_frames(route, s_m) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Centreline point and robot frame (t, l, u) at arc lengths ``s_m``; each (n, 3).
 
-    ``route`` is a :class:`~pipebot.core.geometry.route.Route`; ``s_m`` is clipped to it. On an arc
-    the frame at the segment's start is rotated about the bend axis by ``kappa * sigma``.
+    ``route`` is a :class:`~pipebot.core.geometry.route.Route` (its per-segment arrays are built
+    once with it); ``s_m`` is clipped to it. On an arc the frame at the segment's start is rotated
+    about the bend axis ``b = t x n`` by ``kappa * sigma`` (Rodrigues).
     """
     s = np.atleast_1d(np.asarray(s_m, dtype=float))
     pos = route.position(s)
-    i = route.segment_index(np.clip(s, 0.0, route.length_m))
-    seg = route.segments
-    t0 = np.array([g.tangent for g in seg])[i]
-    n0 = np.array([g.normal for g in seg])[i]
-    l0 = np.array([g.left for g in seg])[i]
-    u0 = np.array([g.up for g in seg])[i]
-    k = np.array([g.curvature_per_m for g in seg])[i]
-    s0 = np.array([g.s_start_m for g in seg])[i]
-    ang = (k * (np.clip(s, 0.0, route.length_m) - s0))[:, None]
-    b = np.cross(t0, n0)
+    sc = np.clip(s, 0.0, route.length_m)
+    i = route.segment_index(sc)
+    a = route._arrays
+    ang = (a["k"][i] * (sc - a["s0"][i]))[:, None]
+    b = a["b0"][i]
     c, sn = np.cos(ang), np.sin(ang)
 
     def rot(v):
-        return v * c + np.cross(b, v) * sn + b * np.sum(b * v, axis=1, keepdims=True) * (1.0 - c)
+        bxv = np.stack([b[:, 1] * v[:, 2] - b[:, 2] * v[:, 1], b[:, 2] * v[:, 0] - b[:, 0] * v[:, 2],
+                        b[:, 0] * v[:, 1] - b[:, 1] * v[:, 0]], axis=1)
+        return v * c + bxv * sn + b * np.sum(b * v, axis=1, keepdims=True) * (1.0 - c)
 
-    return pos, rot(t0), rot(l0), rot(u0)
+    return pos, rot(a["t0"][i]), rot(a["l0"][i]), rot(a["u0"][i])
 
 
 def frame_matrices(route, s_m) -> np.ndarray:

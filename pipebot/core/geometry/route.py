@@ -210,11 +210,15 @@ class Route:
             p0=np.array([g.start_m for g in seg]),
             t0=np.array([g.tangent for g in seg]),
             n0=np.array([g.normal for g in seg]),
+            l0=np.array([g.left for g in seg]),
+            u0=np.array([g.up for g in seg]),
             k=np.array([g.curvature_per_m for g in seg]),
             d0=np.array([g.diameter_start_m for g in seg]),
             d1=np.array([g.diameter_end_m for g in seg]),
             flow=np.array([g.flow_m_per_s for g in seg]),
         )
+        a = self._arrays
+        a["b0"] = np.cross(a["t0"], a["n0"])  # each arc's bend axis (frames.route_frames)
 
     @property
     def length_m(self) -> float:

@@ -197,9 +197,10 @@ class Evaluation:
             self.fail(Failure.STUCK, f"commanded to move, the robot advanced {s_true - s0:.3f} m in "
                                      f"{(tick - t0) * self.dt_s:.0f} s", tick, ct_index)
             return False
-        off = math.degrees(math.hypot(xl[_PHI], xl[_PSI]))
-        quiet = (tick - self._phase_change_tick) * self.dt_s >= OFF_AXIS_QUIET_S
-        if phase == PHASE_TRACK and quiet and off > OFF_AXIS_DEG:
+        off = 0.0  # [deg] judged in phase 1 only, once the body has had time to settle
+        if phase == PHASE_TRACK and (tick - self._phase_change_tick) * self.dt_s >= OFF_AXIS_QUIET_S:
+            off = math.degrees(math.hypot(xl[_PHI], xl[_PSI]))
+        if off > OFF_AXIS_DEG:
             if self._off_axis_since_tick is None:
                 self._off_axis_since_tick = tick
             elif (tick - self._off_axis_since_tick) * self.dt_s >= OFF_AXIS_TIME_S:
@@ -212,7 +213,8 @@ class Evaluation:
         err = abs(mean - self.truth_to_map_s(xl[_S]))
         if self._open_end and self.final_distance_to_end_m(s_true) < 0.0:
             err = 0.0  # past an open end there is no map to be lost on: the goal is missed (below)
-        if err > max(LOST_ERROR_M, 4.0 * std):  # the truth is outside the robot's belief
+        reach = 4.0 * std
+        if err > (reach if reach > LOST_ERROR_M else LOST_ERROR_M):  # the truth is outside the belief
             if self._lost_since_tick is None:
                 self._lost_since_tick = tick
             elif (tick - self._lost_since_tick) * self.dt_s >= LOST_TIME_S:

@@ -3,7 +3,8 @@
 A third party like the evaluation: it reads the world's truth and the robot's estimate and command.
 A row is kept every :data:`RECORD_EVERY_READINGS` readings (~4 Hz) as raw values, 16 float64 per row
 in blocks of :data:`BLOCK_ROWS` rows (a 40 h mission's 580 000 rows take 74 MB; as Python lists of
-the whole state they took about 1 GB); the columns derived from them (map arc length, position,
+the whole state they took about 1 GB); the block being filled is a flat Python list (appending to it
+costs a third of writing into a numpy row), made an array once full; the columns derived from them (map arc length, position,
 heading error) are computed at once in :meth:`Recorder.columns`. Particle snapshots are taken every
 :data:`SNAPSHOT_PERIOD_S`, thinned to at most :data:`MAX_SNAPSHOTS`.
 """
@@ -11,6 +12,7 @@ heading error) are computed at once in :meth:`Recorder.columns`. Particle snapsh
 from __future__ import annotations
 
 import math
+from operator import itemgetter
 
 import numpy as np
 
@@ -32,6 +34,7 @@ _NS = len(_STATE)
 (_S, _V, _PHI, _PSI, _W1, _W2, _W3, _E) = range(_NS)
 (_T, _MEAN, _STD, _VT, _RNG, _EXP, _PH, _CT) = range(_NS, _NS + 8)
 _WIDTH = _NS + 8
+_KEPT = itemgetter(*_STATE)
 
 
 class Recorder:
@@ -43,7 +46,8 @@ class Recorder:
 
     def __init__(self, world, *, snapshot_every: int):
         self.world = world
-        self._blocks: list[np.ndarray] = []
+        self._blocks: list[np.ndarray] = []  # full blocks of BLOCK_ROWS rows
+        self._rows: list[float] = []  # the rows since, their values in order (a block once full)
         self._n = 0
         self._snap_every = snapshot_every
         self.snap_t: list[float] = []
@@ -58,13 +62,13 @@ class Recorder:
         if not math.isfinite(sum(xl[:_ENERGY + 1])) and not all(map(math.isfinite, xl[:_ENERGY + 1])):
             return  # a non-finite state is a failure (reported), never a recorded row
         mean, std = estimate
-        j = self._n % BLOCK_ROWS
-        if j == 0:
-            self._blocks.append(np.empty((BLOCK_ROWS, _WIDTH)))
-        row = self._blocks[-1][j]
-        row[:_NS] = [xl[i] for i in _STATE]
-        row[_NS:] = (t_s, mean, std, float(target.command[1]) if target.phase != PHASE_STOP else 0.0,
-                     last_range_m, expected_range_m, target.phase, ct_index)
+        rows = self._rows
+        rows += _KEPT(xl)
+        rows += (t_s, mean, std, float(target.command[1]) if target.phase != PHASE_STOP else 0.0,
+                 last_range_m, expected_range_m, float(target.phase), float(ct_index))
+        if len(rows) == BLOCK_ROWS * _WIDTH:
+            self._blocks.append(np.array(rows, dtype=float).reshape(BLOCK_ROWS, _WIDTH))
+            self._rows = []
         if particles is not None and self._snap_every and self._n % self._snap_every == 0:
             if len(self.snap_t) >= MAX_SNAPSHOTS:
                 self.snap_t = self.snap_t[::2]
@@ -79,7 +83,7 @@ class Recorder:
     def columns(self) -> dict[str, np.ndarray]:
         """The recorded rows as the :data:`COLUMNS` arrays (the derived ones computed vectorised)."""
         n = self._n
-        rows = np.concatenate(self._blocks)[:n] if self._blocks else np.zeros((0, _WIDTH))
+        rows = np.concatenate(self._blocks + [np.array(self._rows, dtype=float).reshape(-1, _WIDTH)])
         s = rows[:, _S].copy()
         pos = self.world.route.position(s).reshape(n, 3)
         phi, psi = rows[:, _PHI].copy(), rows[:, _PSI].copy()

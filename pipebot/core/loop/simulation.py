@@ -115,6 +115,7 @@ class Simulation:
         self._particles = self.robot.pf.map_s if use_filter else None
         self._last_range = w.rangers[0].max_range_m
         self._n_readings = 0
+        self._moving = (None, False)  # (the target it was judged for, whether it commands motion)
         self._record(w.expected_range_now())
         self.wall_time_s = 0.0
         self._t_end = math.inf
@@ -188,10 +189,10 @@ class Simulation:
                                                  - 1e-9) + 1))
         n = w.run(target.command, n_max)
         for r in range(n):
-            reading, world_events = w.deliver(r)
+            reading, world_events, xl = w.deliver(r)
             for ev in world_events:
                 self._log(ev.tick, ev.kind, ev.message)
-            self._decide(reading)
+            self._decide(reading, xl)
             if self.done or robot.target is not target:
                 w.rewind()
                 return
@@ -205,16 +206,18 @@ class Simulation:
         if self.done:
             self._record(w.expected_range_now())
 
-    def _decide(self, reading) -> None:
-        """One reading through the robot side, then recording and the outcome checks."""
+    def _decide(self, reading, xl: list[float]) -> None:
+        """One reading through the robot side, then recording and the outcome checks (``xl``: the
+        plant's state after the reading, as floats)."""
         self._last_range = float(reading.ranges_m[0])
         self._apply(self.robot.on_reading(reading))
         self._n_readings += 1
-        xl = self.world_side.x.tolist()
         if self._n_readings % RECORD_EVERY_READINGS == 0:
             self._record(self.world_side.delivered_expected_range_m, xl)
         target = self.robot.target
-        moving = target.phase != PHASE_STOP and float(target.command[Cmd.SPEED]) > 0.0
+        if target is not self._moving[0]:  # a new target: is the robot commanded to move?
+            self._moving = (target, target.phase != PHASE_STOP and float(target.command[Cmd.SPEED]) > 0.0)
+        moving = self._moving[1]
         self.evaluation.aimed_standoff_m = self.robot.aimed_standoff_m
         if self.evaluation.check(reading.tick, xl, self.robot.estimate, target.phase, self.robot.k, moving):
             self._record(self.world_side.expected_range_now(), xl)

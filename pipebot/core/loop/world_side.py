@@ -141,7 +141,9 @@ class WorldSide:
         self.sensing.counts[:] = [encoder_count(float(x[X.ANGLE1 + i]), self.encoder.counts_per_rad)
                                   for i in range(3)]
         self._counts = self.sensing.counts.tolist()  # after the last reading delivered
-        self._batch_lists: tuple[list, list, list, list] = ([], [], [], [])
+        self._batch_lists: tuple[list, list, list, list, list] = ([], [], [], [], [])
+        self._batch_z = np.empty((0, len(self.rangers)))
+        self._x_row = -1  # the batch's reading whose plant state stepper.x is yet to be set to
         self._kidnap_pending = False
         self._draws = np.zeros((0, len(self.rangers), 4))
         self._draw_at = 0
@@ -191,12 +193,16 @@ class WorldSide:
 
     @property
     def x(self) -> np.ndarray:
+        r = self._x_row
+        if r >= 0:  # set to the state of the reading delivered last (on demand: most never read it)
+            self.stepper.x[:] = self.sensing.out_x[r]
+            self._x_row = -1
         """The plant's state (:class:`~pipebot.core.robot.plant.X`)."""
         return self.stepper.x
 
     @property
     def s_m(self) -> float:
-        return float(self.stepper.x[X.S])
+        return float(self.x[X.S])
 
     @property
     def t_s(self) -> float:
@@ -223,7 +229,9 @@ class WorldSide:
                                               self.rng_plant, s, self._draws[self._draw_at:self._draw_at + n])
         # the batch's readings as Python numbers, once (deliver hands them out one by one)
         self._batch_lists = (s.out_delta[:done_r].tolist(), s.out_counts[:done_r].tolist(),
-                             s.out_imu[:done_r].tolist(), s.out_exp0[:done_r].tolist())
+                             s.out_imu[:done_r].tolist(), s.out_exp0[:done_r].tolist(),
+                             s.out_x[:done_r].tolist())
+        self._batch_z = s.out_z[:done_r].copy()  # each reading's ranges: a row of it
         self._kidnap_pending = bool(s.kidnap[0] >= 0)
         self._batch_n = done_r
         self._batch_end = (st.x.copy(), st.cs.copy(), st.volts.copy())
@@ -236,39 +244,39 @@ class WorldSide:
         """Ticks from the batch's start to the end of its reading ``r``."""
         return self._first_left + r * self.period_ticks
 
-    def deliver(self, r: int) -> tuple[Reading, list[WorldEvent]]:
+    def deliver(self, r: int) -> tuple[Reading, tuple[WorldEvent, ...], list[float]]:
         """The batch's reading ``r`` (in order): the world is set to its state, the faults of that
-        reading applied. Returns the reading and what the world did."""
-        s = self.sensing
-        self.stepper.x[:] = s.out_x[r]
-        self.tick = self._batch_start_tick + self._first_left + r * self.period_ticks
+        reading applied. Returns the reading, what the world did and the plant's state after the
+        reading as a list (:attr:`x` as floats, for the judge and the recorder)."""
+        tick = self.tick = self._batch_start_tick + self._first_left + r * self.period_ticks
         self.left = self.period_ticks
-        deltas, counts, imus, exp0 = self._batch_lists
+        self._x_row = r
+        deltas, counts, imus, exp0, xs = self._batch_lists
         c = counts[r]
         p = self._counts
         wheel_counts = (c[0] - p[0], c[1] - p[1], c[2] - p[2])
         self._counts = c
         self._draw_at += 1
         self._delivered = r + 1
-        events = []
-        if self._kidnap_pending and s.kidnap[3] == r + 1 and s.kidnap[0] >= 0:
-            s.kidnap[0] = -1.0  # done: no more kidnaps
-            self._kidnap_pending = False
-            events.append(WorldEvent(self.tick, "kidnap",
-                                     f"robot moved to s = {s.kidnap[1]:.2f} m without telling it"))
+        events = ()
+        if self._kidnap_pending:
+            s = self.sensing
+            if s.kidnap[3] == r + 1 and s.kidnap[0] >= 0:
+                s.kidnap[0] = -1.0  # done: no more kidnaps
+                self._kidnap_pending = False
+                events = (WorldEvent(tick, "kidnap", f"robot moved to s = {s.kidnap[1]:.2f} m without telling it"),)
         delta = deltas[r]
         rate = self._slip_rate
-        if rate > 0 and self.tick > self._slip_until_tick:
+        if rate > 0 and tick > self._slip_until_tick:
             if self.rng_faults.random() < rate * abs(delta):
-                self._slip_until_tick = self.tick + round(SLIP_BURST_DURATION_S / self.dt_s)
-                events.append(WorldEvent(self.tick, "slip_burst", "wheel-slip burst: odometry reads long"))
-        if self.tick <= self._slip_until_tick:
+                self._slip_until_tick = tick + round(SLIP_BURST_DURATION_S / self.dt_s)
+                events += (WorldEvent(tick, "slip_burst", "wheel-slip burst: odometry reads long"),)
+        if tick <= self._slip_until_tick:
             delta *= SLIP_BURST_ODOMETRY_GAIN
         imu = imus[r]
-        reading = Reading(self.tick, delta, s.out_z[r].copy(), (imu[0], imu[1], imu[2]),
-                          (imu[3], imu[4], imu[5]), wheel_counts)
         self.delivered_expected_range_m = exp0[r]
-        return reading, events
+        return (Reading(tick, delta, self._batch_z[r], (imu[0], imu[1], imu[2]), (imu[3], imu[4], imu[5]),
+                        wheel_counts), events, xs[r])
 
     def rewind(self) -> None:
         """Discard the batch after the last reading delivered: the plant and the controller stay at
@@ -276,6 +284,8 @@ class WorldSide:
         r = self._delivered - 1
         s = self.sensing
         st = self.stepper
+        st.x[:] = s.out_x[r]
+        self._x_row = -1
         st.cs[:] = s.out_cs[r]
         st.volts[:3] = s.out_volts[r]
         st.rewind_noise(self._ticks_to(r))
@@ -289,6 +299,7 @@ class WorldSide:
         x_end, cs_end, v_end = self._batch_end
         st = self.stepper
         st.x[:] = x_end
+        self._x_row = -1
         st.cs[:] = cs_end
         st.volts[:] = v_end
         part, event = self._batch_event

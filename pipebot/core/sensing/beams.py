@@ -220,60 +220,25 @@ def cone_directions(
 
 def sensor_rays(route: Route, beam: Beam, s_m, directions_local: np.ndarray):
     """Origins (n, 3) and ray directions (n, n_rays, 3) of the beam at robot arc lengths ``s_m``."""
+    return _mounted(route, beam, s_m, directions_local)
+
+
+def beam_poses(route: Route, beam: Beam, s_m) -> tuple[np.ndarray, np.ndarray]:
+    """Sensor origins (n, 3) and beam frames (n, 3, 3) at robot arc lengths ``s_m``: each frame's
+    rows are :attr:`Beam.basis_local` in world coordinates."""
+    origin, frames = _mounted(route, beam, np.atleast_1d(np.asarray(s_m, dtype=float)), beam.basis_local)
+    return np.ascontiguousarray(origin), np.ascontiguousarray(frames)
+
+
+def _mounted(route: Route, beam: Beam, s_m, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor's origin (n, 3) at robot arc lengths ``s_m`` and the vectors ``local`` (m, 3),
+    given in the robot's frame (x along the pipe, y left, z up), in the world (n, m, 3)."""
     pos, t, lft, u = route_frames(route, s_m)
     mx, my, mz = beam.mount_m
     origin = pos + mx * t + my * lft + mz * u
-    dl = directions_local
-    dirs = (dl[None, :, 0:1] * t[:, None, :] + dl[None, :, 1:2] * lft[:, None, :]
-            + dl[None, :, 2:3] * u[:, None, :])
-    return origin, dirs
-
-
-class RouteFrames:
-    """:func:`~pipebot.core.geometry.frames.route_frames` of one route with its per-segment
-    arrays gathered once (the same arithmetic; a long route's casting asks for frames often)."""
-
-    def __init__(self, route: Route):
-        seg = route.segments
-        self.route = route
-        self._t0 = np.array([g.tangent for g in seg])
-        self._n0 = np.array([g.normal for g in seg])
-        self._l0 = np.array([g.left for g in seg])
-        self._u0 = np.array([g.up for g in seg])
-        self._k = np.array([g.curvature_per_m for g in seg])
-        self._s0 = np.array([g.s_start_m for g in seg])
-        self._b = np.cross(self._t0, self._n0)
-
-    def __call__(self, s_m):
-        route = self.route
-        s = np.atleast_1d(np.asarray(s_m, dtype=float))
-        pos = route.position(s)
-        sc = np.clip(s, 0.0, route.length_m)
-        i = route.segment_index(sc)
-        ang = (self._k[i] * (sc - self._s0[i]))[:, None]
-        b = self._b[i]
-        c, sn = np.cos(ang), np.sin(ang)
-
-        def rot(v):
-            bxv = np.stack([b[:, 1] * v[:, 2] - b[:, 2] * v[:, 1], b[:, 2] * v[:, 0] - b[:, 0] * v[:, 2],
-                            b[:, 0] * v[:, 1] - b[:, 1] * v[:, 0]], axis=1)
-            return v * c + bxv * sn + b * np.sum(b * v, axis=1, keepdims=True) * (1.0 - c)
-
-        return pos, rot(self._t0[i]), rot(self._l0[i]), rot(self._u0[i])
-
-
-def beam_poses(route: Route, beam: Beam, s_m, frames: RouteFrames | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Sensor origins (n, 3) and beam frames (n, 3, 3) at robot arc lengths ``s_m``: each frame's
-    rows are :attr:`Beam.basis_local` in world coordinates (``frames``: the route's, prebuilt)."""
-    s = np.atleast_1d(np.asarray(s_m, dtype=float))
-    pos, t, lft, u = route_frames(route, s) if frames is None else frames(s)
-    mx, my, mz = beam.mount_m
-    origin = pos + mx * t + my * lft + mz * u
-    b = beam.basis_local
-    frames = (b[None, :, 0:1] * t[:, None, :] + b[None, :, 1:2] * lft[:, None, :]
-              + b[None, :, 2:3] * u[:, None, :])
-    return np.ascontiguousarray(origin), np.ascontiguousarray(frames)
+    world = (local[None, :, 0:1] * t[:, None, :] + local[None, :, 1:2] * lft[:, None, :]
+             + local[None, :, 2:3] * u[:, None, :])
+    return origin, world
 
 
 def pipe_radii(route: Route) -> list[float]:
@@ -352,7 +317,6 @@ class BeamSearch:
         self._lever = float(np.linalg.norm(beam.mount_m))
         self._geometry = None
         self._geo_scratch = None
-        self._frames = None
 
     def cast(self, route: Route, geometry: PipeGeometry, s_m, spin=None):
         """(readings, travel): readings at ``s_m`` (geometric metres) and how far (m) the robot
@@ -363,10 +327,8 @@ class BeamSearch:
         if geometry is not self._geometry:
             self._geometry = geometry
             self._geo_scratch = rays.scratch(len(geometry.primitives))
-        if self._frames is None or self._frames.route is not route:
-            self._frames = RouteFrames(route)
         beam, smp = self.beam, self.sampling
-        origins, frames = beam_poses(route, beam, s, self._frames)
+        origins, frames = beam_poses(route, beam, s)
         out = np.empty(s.size)
         near = np.empty(s.size)
         reach = beam.max_range_m + (smp.search_beyond_m if smp.refine else 0.0)

@@ -305,13 +305,9 @@ def rigid_blocks(route) -> np.ndarray:
 
 
 def _blocks_in_reach(blocks: np.ndarray, s: np.ndarray, ahead_m: float, behind_m: float):
-    """For each point: the number of blocks meeting its reach window, and the first such block."""
-    lo, hi = s - behind_m, s + ahead_m
-    # a block [a, b] meets [lo, hi] iff a <= hi and b >= lo
-    first = np.searchsorted(blocks[:, 1], lo, side="left")  # first block with b >= lo
-    last = np.searchsorted(blocks[:, 0], hi, side="right") - 1  # last block with a <= hi
-    count = np.maximum(last - first + 1, 0)
-    return count, np.minimum(first, len(blocks) - 1)
+    """For each point: the number of blocks ``[a, b]`` its reach ``[s - behind, s + ahead]`` meets
+    (``s`` in the block's window ``[a - ahead, b + behind]``), and the first such block."""
+    return _reach_count(blocks + np.array([-ahead_m, behind_m]), s)
 
 
 def truth_range_table(map_table: RangeTable, world, ahead_m: float, behind_m: float,
