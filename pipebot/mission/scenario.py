@@ -8,6 +8,10 @@ from pydantic import Field
 
 from pipebot.mission.base import Config
 
+#: no pipe joint of the truth world closer than this to a straight piece's end (a cut pipe is not
+#: shorter) [m]; the laying length must exceed twice it
+JOINT_END_MARGIN_M = 0.3
+
 
 class Kidnap(Config):
     at_time_s: float = Field(gt=0, description="When the robot is moved [s].")
@@ -33,7 +37,7 @@ class Disturbances(Config):
         None, description="Disturb the truth world. Omitted: on for a route in graph form "
         "('network', as `pipebot import` writes), off for an explicit 'route' (a test rig or lab pipe).")
     joint_spacing_m: float = Field(
-        6.0, gt=0.6, le=100, description="Laying length of one pipe [m]: a straight longer than this "
+        6.0, gt=2 * JOINT_END_MARGIN_M, le=100, description="Laying length of one pipe [m]: a straight longer than this "
         "is laid as pipes joined every this much, the first joint at a random offset (ductile iron "
         "and PVC: 18-20 ft, 5.5-6.1 m; EN 545: 6 m).")
     joint_deflection_deg: float = Field(

@@ -36,8 +36,6 @@ __all__ = ["JOINT_RADIUS_D", "JointLaying", "TruthWorld", "joint_kinks_rad", "pi
 #: over a short arc so that the plant, which holds the geometry over a step, follows it (at
 #: 0.5 deg the arc is 8 mm long in a 300 mm pipe: a few plant steps at 0.3 m/s)
 JOINT_RADIUS_D = 3.0
-#: no joint closer than this to a piece's end (a cut pipe is not shorter) [m]
-JOINT_END_MARGIN_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -48,16 +46,21 @@ class JointLaying:
     angle between two neighbouring tilted pipes' axes (each tilted pipe's axis deviates from the
     design line by a normal angle of std ``deflection_rms_rad / 2`` about each transverse axis;
     a joint next to a pipe on the design line deflects by ``1/sqrt(2)`` of that);
-    ``radius_d``: the joint arc's radius in pipe diameters.
+    ``end_margin_m``: no joint closer than this to a piece's end (the mission's
+    :data:`~pipebot.mission.scenario.JOINT_END_MARGIN_M`); ``radius_d``: the joint arc's radius in
+    pipe diameters.
     """
 
     spacing_m: float
     deflection_rms_rad: float
+    end_margin_m: float
     radius_d: float = JOINT_RADIUS_D
 
     def __post_init__(self):
-        if not self.spacing_m > 2 * JOINT_END_MARGIN_M:
-            raise ValueError(f"spacing_m must be > {2 * JOINT_END_MARGIN_M} m, got {self.spacing_m}")
+        if not self.end_margin_m >= 0.0:
+            raise ValueError(f"end_margin_m must be >= 0, got {self.end_margin_m}")
+        if not self.spacing_m > 2 * self.end_margin_m:
+            raise ValueError(f"spacing_m must be > {2 * self.end_margin_m} m, got {self.spacing_m}")
         if not 0.0 <= self.deflection_rms_rad <= math.radians(10.0):
             raise ValueError(f"deflection_rms_rad must be in [0, 10 deg], got {self.deflection_rms_rad}")
         if not self.radius_d > 0:
@@ -108,7 +111,7 @@ def _lay_joints(length_m: float, diameter_m: float, laying: JointLaying, rng) ->
         return ()
     offset = float(rng.uniform(0.0, laying.spacing_m))
     at = offset + laying.spacing_m * np.arange(int(length_m // laying.spacing_m) + 2)
-    at = at[(at >= JOINT_END_MARGIN_M) & (at <= length_m - JOINT_END_MARGIN_M)]
+    at = at[(at >= laying.end_margin_m) & (at <= length_m - laying.end_margin_m)]
     if at.size == 0:
         return ()
     # pipes 1 .. n-1 tilted (pipe 0 and pipe n touch the piece's ends: on the design line)

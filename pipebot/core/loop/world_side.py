@@ -36,6 +36,7 @@ from pipebot.core.sensing.imu import ImuModel
 from pipebot.core.sensing.range_table import beam_reach, mission_range_table, truth_range_table
 from pipebot.core.sensing.ranger import RangerModel, rate_period_ticks
 from pipebot.core.sensing.walls import pipe_geometry
+from pipebot.mission.scenario import JOINT_END_MARGIN_M
 
 RANGER_DRAW_BLOCK = 256  # readings whose ranger noise is drawn at once (a Generator call costs ~1 us)
 NOISE_BLOCK_READINGS = 64  # reading periods of IMU noise drawn at once
@@ -346,7 +347,8 @@ def truth_world(plan, *, rng_world: np.random.Generator, rng_disturbances: np.ra
     world = truth_route(
         plan.pieces, rng=rng_world, length_error_frac=m.scenario.map_length_error_frac,
         start_m=tuple(seg0.start_m), start_tangent=tuple(seg0.tangent),
-        joints=JointLaying(dist.joint_spacing_m, math.radians(dist.joint_deflection_deg)) if on else None,
+        joints=JointLaying(dist.joint_spacing_m, math.radians(dist.joint_deflection_deg), JOINT_END_MARGIN_M)
+        if on else None,
         joint_rng=rng_joints, not_built=not_built)
     if not on:
         return world, None, None

@@ -189,8 +189,8 @@ def range_table(route: Route, beams, *, fine_step_m: float = 0.01, coarse_step_m
     if n_azimuth is not None or ring_step_m is not None:
         from dataclasses import replace
 
-        sampling = replace(sampling, n_azimuth=n_azimuth or sampling.n_azimuth,
-                           ring_step_m=ring_step_m or sampling.ring_step_m)
+        sampling = replace(sampling, n_azimuth=sampling.n_azimuth if n_azimuth is None else n_azimuth,
+                           ring_step_m=sampling.ring_step_m if ring_step_m is None else ring_step_m)
     reaches = [beam_reach(b) for b in beams]
     ahead = max(r[0] for r in reaches)
     behind = max(r[1] for r in reaches)
@@ -279,29 +279,10 @@ def mission_range_table(route: Route, sensors, **kwargs) -> RangeTable:
 
 
 def rigid_blocks(route) -> np.ndarray:
-    """(n, 2) arc-length spans ``[start, end]`` of the rigid blocks of ``route``, in order."""
-    spans = [[0.0, 0.0]]
-    prev = None
-    for g in route.segments:
-        if g.within_piece:
-            # a pipe joint inside a straight piece (truth world): plain pipe to the ranger, whose
-            # beam meets the joint's kinked wall (a fraction of a degree) far outside its
-            # incidence limit; the fitting seen through it is taken as the map's (module docstring)
-            prev = g
-            continue
-        if g.config_index < 0:
-            # a joint between two plain straights (a kink in graph form) is a block of length 0
-            # (plain segments are straights: their tangent is constant)
-            if prev is not None and prev.config_index < 0 and float(np.dot(prev.tangent, g.tangent)) < 1 - 1e-9:
-                spans.append([g.s_start_m, g.s_start_m])
-        elif len(spans) > 1 and abs(spans[-1][1] - g.s_start_m) < 1e-9:
-            spans[-1][1] = g.s_end_m
-        else:
-            spans.append([g.s_start_m, g.s_end_m])
-        prev = g
-    L = route.length_m
-    spans.append([L, L])
-    return np.array(spans)
+    """(n, 2) arc-length spans ``[start, end]`` of the rigid blocks of ``route``, in order: the
+    table's blocks (:func:`~pipebot.core.sensing.table_blocks._blocks`; a truth world's pipe joints
+    inside a straight piece are plain pipe to the ranger, so map and truth have the same blocks)."""
+    return np.array([[b.start_m, b.end_m] for b in _blocks(route)])
 
 
 def _blocks_in_reach(blocks: np.ndarray, s: np.ndarray, ahead_m: float, behind_m: float):

@@ -39,6 +39,11 @@ def _blocks(route: Route) -> list[_Block]:
     L = route.length_m
     spans: list[list] = [[0.0, 0.0, []]]
     for j, g in enumerate(segs):
+        if g.within_piece:
+            # a pipe joint inside a straight piece (truth world): plain pipe to the ranger, whose
+            # beam meets the joint's kinked wall (a fraction of a degree) far outside its
+            # incidence limit; the fitting seen through it is taken as the map's (range_table)
+            continue
         if g.config_index >= 0:
             if spans[-1][2] and spans[-1][2][-1] == j - 1:
                 spans[-1][1] = g.s_end_m

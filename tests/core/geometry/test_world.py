@@ -78,7 +78,7 @@ def test_bad_arguments():
 # ----------------------------------------------------------------------------------------------
 # Pipe joints (scenario.disturbances)
 
-LAYING = JointLaying(6.0, math.radians(0.5))
+LAYING = JointLaying(6.0, math.radians(0.5), 0.3)
 
 
 def _long_pieces():
@@ -155,7 +155,7 @@ def test_joint_deflections_have_the_configured_rms():
     pieces = [PieceSpec("straight", "route[0]", length_m=6000.0, diameter_m=D, slope_rad=0.0),
               PieceSpec("end", "route[1]", end_kind="cap")]
     world = truth_route(pieces, rng=np.random.default_rng(0), length_error_frac=0.0,
-                        joints=JointLaying(6.0, deflection), joint_rng=np.random.default_rng(5))
+                        joints=JointLaying(6.0, deflection, 0.3), joint_rng=np.random.default_rng(5))
     kinks = joint_kinks_rad(world.route)
     assert kinks.size == world.joint_s_m.size >= 990
     inner = kinks[1:-1]  # the end joints meet a pipe on the design line
@@ -182,7 +182,7 @@ def test_joints_are_seeded_and_absent_when_off():
     with pytest.raises(ValueError, match="joint_rng"):
         truth_route(_long_pieces(), rng=np.random.default_rng(0), length_error_frac=0.0, joints=LAYING)
     with pytest.raises(ValueError, match="spacing_m"):
-        JointLaying(0.5, 0.01)
+        JointLaying(0.5, 0.01, 0.3)
 
 
 def test_a_joint_must_fit_and_end_on_the_design_line():
