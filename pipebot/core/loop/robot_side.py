@@ -20,6 +20,7 @@ objects (what it did, for the log and for the evaluation); it imports nothing of
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -158,14 +159,13 @@ class RobotSide:
         self._visible = [bool(m.filter.use_ranger) and self._config_visible(map_table, i)
                          for i in range(len(self.ct) - 1)]
         self._turning = [e.action.is_turn for e in self.ct]
-        # each fitting's nearest other fitting of the map (the one before or after it along the
-        # route) and the gap between them [m]: a cue felt within that of a fitting could be the other's
+        # each unseen branch turn's fitting before it along the route and the gap between them [m]:
+        # an opening (or a turn) felt within that of the fitting could be the other's. The one after
+        # it lies beyond the turn: the robot meets it only by turning here (had it missed this bore,
+        # it would go on along the run, where the map has nothing: belief past, nothing felt)
         fittings = self.ct[:-1]
-        self._nearest_other = [
-            min([(e.s_m - (o.s_m + o.length_m), o) for o in fittings[max(0, i - 1):i]]
-                + [(o.s_m - (e.s_m + e.length_m), o) for o in fittings[i + 1:i + 2]],
-                key=lambda g: g[0], default=(math.inf, None))
-            for i, e in enumerate(fittings)]
+        self._other_before = [(math.inf, None)] + [(e.s_m - (o.s_m + o.length_m), o)
+                                                   for o, e in itertools.pairwise(fittings)]
         end = self.ct[-1]
         self._blind_end = (end.type is ConfigType.END and end.end_kind != "open"
                            and not (bool(m.filter.use_ranger) and self._config_visible(map_table, end.index)))
@@ -380,10 +380,11 @@ class RobotSide:
         wheel that reaches the branch's bore first comes off the wall, spins apart from the other
         two and the body yaws (:func:`_opening_felt`), which places the robot at the bore's edge
         (:func:`pipebot.core.robot.wheels.opening_edge_m`: its own wheel geometry) and begins the
-        turn there. It does so only where that cue cannot be another fitting's: with another
-        fitting of the map within the search reach, or with the belief past the fitting and
-        nothing felt, the robot stops before guessing (``uncertain`` / ``map_mismatch``: safe
-        stops).
+        turn there. It does so only where that cue cannot be another fitting's: with the fitting
+        before it within the search reach (its opening, or its turn, could be what is felt), or
+        with the belief past the fitting and nothing felt, the robot stops before guessing
+        (``uncertain`` / ``map_mismatch``: safe stops). The fitting after it does not count: it
+        lies beyond the turn, where only this turn leads.
         """
         hi = self._windows[self.k][1]
         tick = reading.tick
@@ -394,13 +395,13 @@ class RobotSide:
                 self._begin_phase2(e, lo, mean, True, "", tick)
             return
         reach = TURN_CUE_SEARCH_M + 3.0 * std
-        gap, other = self._nearest_other[self.k]
+        gap, other = self._other_before[self.k]
         if gap <= reach:
             self._safe_stop(tick, e, "uncertain", f"{e.label} ({e.type.value}, {e.action.value}) cannot be "
                             f"seen before the turn, the position is known only to +-{std:.2f} m (1 sigma; "
                             f"a turn needs {UNSEEN_TEE_MAX_STD_M:.2f} m), and {other.label} "
-                            f"({other.type.value}) lies within that reach: a wheel felt coming off the "
-                            "wall could be either")
+                            f"({other.type.value}) lies within that reach before it: a wheel felt coming "
+                            "off the wall could be either")
             return
         settled = (tick - self._last_switch_tick) * self.dt_s >= TURN_CUE_QUIET_S
         if settled and mean + reach >= e.s_m and self._opening_felt(reading.wheel_counts):

@@ -215,6 +215,24 @@ def test_a_felt_opening_with_another_fitting_within_reach_is_a_safe_stop():
     assert abs(r.columns["v_m_per_s"][-1]) < 0.01
 
 
+def test_a_fitting_beyond_the_branch_turn_does_not_make_its_felt_opening_uncertain():
+    """A tee 0.8 m into the branch to be taken (Net6's route 33 has one 21 m after a 508 mm tee
+    turned into its branch): the robot meets it only by turning here, so a wheel coming off the
+    wall on the way is this tee's bore, and the turn begins on it (it stopped `uncertain` before,
+    as for a fitting before the turn)."""
+    plan = _plan("  - {type: straight, length_m: 30.0, diameter_m: 0.3}\n"
+                 "  - {type: tee, exit: branch, branch_side: right}\n"
+                 "  - {type: straight, length_m: 0.8}\n"
+                 "  - {type: tee, exit: run, branch_side: left}\n"
+                 "  - {type: straight, length_m: 3.0}\n  - {type: end, kind: cap}\n", _IMU_ONLY)
+    for seed in (0, 1):
+        r = _run(plan, seed)
+        s = r.summary
+        assert s["success"], (seed, s["failure"], s["failure_detail"])
+        assert any("on the felt opening" in e.message for e in r.events if e.kind == "phase")
+        assert abs(s["switch_errors_m"][0]) < 0.03, (seed, s["switch_errors_m"])
+
+
 def test_an_end_the_rangers_cannot_see_is_approached_on_the_belief_s_margin():
     """IMU and odometry only, 40 m to a cap on a map 5 % off: the cap cannot be seen, and the belief
     at the end is decimetres wide. The robot stops with its front at least ``BLIND_END_Z`` sigma
