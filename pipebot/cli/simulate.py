@@ -187,8 +187,8 @@ def _compile_notice(console) -> None:
     from pipebot.core._jit import kernels_cached
 
     if not kernels_cached():
-        console.print("compiling the simulator's kernels for this version of pipebot: once, a minute "
-                      "or two; later runs load them in about two seconds", style="dim", highlight=False)
+        console.print("compiling the simulator's kernels for this version of pipebot: once, up to a "
+                      "minute; later runs load them in about two seconds", style="dim", highlight=False)
 
 
 @contextmanager

@@ -264,10 +264,8 @@ def simulate_mission(
                                        force=force) if write else None
         try:
             with guard.interruptible():
-                from pipebot.io.cache import map_range_table
-
                 sim = new_simulation(plan, seed=seed, n_particles=n_particles, mission_text=loaded.text,
-                                     map_table=map_range_table(plan))
+                                     map_table=_map_table_warming_up(plan))
                 interrupted = False
                 t0 = time.perf_counter()
                 try:
@@ -289,6 +287,24 @@ def simulate_mission(
             if rrd is not None or rerun or rerun_addr else None
         signum = guard.signum if guard.signum is not None else (signal.SIGINT if interrupted else None)
     return RunOutcome(result, run_dir, interrupted, signum, kept, recording)
+
+
+def _map_table_warming_up(plan):
+    """The map's range table; on a build whose kernels are not cached yet, the tick loop compiles in
+    a second process meanwhile, and the filter's here after the table (:mod:`pipebot.io.warmup`)."""
+    from pipebot.io import warmup
+    from pipebot.io.cache import map_range_table
+
+    warm = warmup.start()
+    try:
+        table = map_range_table(plan)
+        if warm.running:
+            from pipebot.core.localization import kernels
+
+            kernels.compile_all()
+    finally:
+        warm.wait()
+    return table
 
 
 def _check_recording(rrd, rerun: bool, rerun_addr: str | None, force: bool) -> None:
