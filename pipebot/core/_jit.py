@@ -71,7 +71,7 @@ def cache_dir() -> Path:
 
 def kernels_cached() -> bool:
     """Whether this build's kernels were compiled before (numba's index files are in the cache):
-    if not, the first run compiles them (a minute or two), which a user should be told."""
+    if not, the first run compiles them (up to a minute), which a user should be told."""
     return _CACHE_DIR.is_dir() and any(_CACHE_DIR.rglob("*.nbi"))
 
 

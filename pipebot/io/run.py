@@ -301,9 +301,12 @@ def _map_table_warming_up(plan):
         if warm.running:
             from pipebot.core.localization import kernels
 
-            kernels.compile_all()
-    finally:
+            with holding():  # a kernel being compiled is not interrupted (pipebot.io.interrupts)
+                kernels.compile_all()
         warm.wait()
+    except BaseException:  # an error or Ctrl-C: the second process is not waited for
+        warm.kill()
+        raise
     return table
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 __all__ = ["Warmup", "start"]
 
@@ -51,6 +52,13 @@ class Warmup:
     def running(self) -> bool:
         return self._proc is not None and self._proc.poll() is None
 
+    def kill(self) -> None:
+        """Stop the second process now (this process failed or was interrupted)."""
+        proc, self._proc = self._proc, None
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
     def wait(self) -> int | None:
         """Wait for the second process (at most :data:`WAIT_S`; then it is stopped and this process
         compiles what is missing itself). Returns its exit status (None: there was none)."""
@@ -75,9 +83,12 @@ def start() -> Warmup:
 
     if kernels_cached() or (os.cpu_count() or 1) < 2 or os.environ.get("PIPEBOT_WARMUP", "1") == "0":
         return Warmup(None)
-    try:
+    import pipebot
+
+    try:  # run from the folder this pipebot is imported from (not a checkout the cwd may hold)
         proc = subprocess.Popen([sys.executable, "-m", "pipebot.io.warmup"], stdin=subprocess.DEVNULL,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                cwd=Path(pipebot.__file__).resolve().parents[1])
     except OSError:
         return Warmup(None)
     return Warmup(proc)

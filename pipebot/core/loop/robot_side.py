@@ -42,6 +42,10 @@ TURN_CUE_WINDOW_M = 0.5  # ... within this much odometry: the pipe is turning
 TURN_CUE_QUIET_S = 2.0  # ... counted only this long after a phase change (initial deviations, turns)
 TURN_CUE_SEARCH_M = 1.5  # look for an unseen turn this far around its mapped entry (+ 3 sigma)
 TURN_CUE_FIX_STD_M = 0.03  # position spread after a felt turn
+#: a felt opening is searched for from TURN_CUE_SEARCH_M + 3 sigma (of the belief) before the branch
+#: turn's fitting, and the robot may itself be 3 sigma behind its belief's mean then: the fitting
+#: before it is within the cue's reach if it lies within TURN_CUE_SEARCH_M + this many sigma
+OPENING_AMBIGUITY_Z = 6.0
 UNSEEN_TEE_MAX_STD_M = 0.05  # a turn into a branch nobody sees: begun on a belief this tight, or ...
 OPENING_CUE_COUNTS = 4  # ... on a wheel felt coming off the wall: the encoders' spread over one
 OPENING_CUE_FRAC = 0.05  # reading above this many counts plus this share of the wheels' median
@@ -161,8 +165,7 @@ class RobotSide:
         self._turning = [e.action.is_turn for e in self.ct]
         # each unseen branch turn's fitting before it along the route and the gap between them [m]:
         # an opening (or a turn) felt within that of the fitting could be the other's. The one after
-        # it lies beyond the turn: the robot meets it only by turning here (had it missed this bore,
-        # it would go on along the run, where the map has nothing: belief past, nothing felt)
+        # it lies beyond the turn, on the branch: the robot reaches it only by turning here
         fittings = self.ct[:-1]
         self._other_before = [(math.inf, None)] + [(e.s_m - (o.s_m + o.length_m), o)
                                                    for o, e in itertools.pairwise(fittings)]
@@ -381,10 +384,11 @@ class RobotSide:
         two and the body yaws (:func:`_opening_felt`), which places the robot at the bore's edge
         (:func:`pipebot.core.robot.wheels.opening_edge_m`: its own wheel geometry) and begins the
         turn there. It does so only where that cue cannot be another fitting's: with the fitting
-        before it within the search reach (its opening, or its turn, could be what is felt), or
-        with the belief past the fitting and nothing felt, the robot stops before guessing
-        (``uncertain`` / ``map_mismatch``: safe stops). The fitting after it does not count: it
-        lies beyond the turn, where only this turn leads.
+        before it within the search's reach plus the robot's own lag behind its belief
+        (:data:`OPENING_AMBIGUITY_Z`: its opening, or its turn, could be what is felt), or with the
+        belief past the fitting and nothing felt, the robot stops before guessing (``uncertain`` /
+        ``map_mismatch``: safe stops). The fitting after it does not count: it lies beyond the
+        turn, on the branch, which the robot reaches only by turning here.
         """
         hi = self._windows[self.k][1]
         tick = reading.tick
@@ -396,7 +400,7 @@ class RobotSide:
             return
         reach = TURN_CUE_SEARCH_M + 3.0 * std
         gap, other = self._other_before[self.k]
-        if gap <= reach:
+        if gap <= TURN_CUE_SEARCH_M + OPENING_AMBIGUITY_Z * std:
             self._safe_stop(tick, e, "uncertain", f"{e.label} ({e.type.value}, {e.action.value}) cannot be "
                             f"seen before the turn, the position is known only to +-{std:.2f} m (1 sigma; "
                             f"a turn needs {UNSEEN_TEE_MAX_STD_M:.2f} m), and {other.label} "

@@ -194,11 +194,11 @@ class WorldSide:
 
     @property
     def x(self) -> np.ndarray:
+        """The plant's state (:class:`~pipebot.core.robot.plant.X`)."""
         r = self._x_row
         if r >= 0:  # set to the state of the reading delivered last (on demand: most never read it)
             self.stepper.x[:] = self.sensing.out_x[r]
             self._x_row = -1
-        """The plant's state (:class:`~pipebot.core.robot.plant.X`)."""
         return self.stepper.x
 
     @property
@@ -219,6 +219,7 @@ class WorldSide:
         """Run up to ``max_readings`` reading periods under ``command`` (the first from where the
         current period stands). Returns how many readings are ready for :meth:`deliver`; then
         :meth:`finish` (all delivered, none rewound) says whether an event cut the batch."""
+        self.x  # noqa: B018  (a reading still pending: the plant starts from its state)
         if self._draw_at >= len(self._draws):
             self._draw_ranger_noise()
         n = max(1, min(max_readings, self.max_batch, len(self._draws) - self._draw_at))

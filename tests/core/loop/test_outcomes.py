@@ -215,6 +215,29 @@ def test_a_felt_opening_with_another_fitting_within_reach_is_a_safe_stop():
     assert abs(r.columns["v_m_per_s"][-1]) < 0.01
 
 
+def test_the_fitting_before_counts_as_far_as_the_robot_may_lag_its_belief():
+    """A tee passed along its run GAP m before the branch to be taken, GAP beyond the search's reach
+    (1.5 m + 3 sigma) but within 1.5 m + 6 sigma: when the search begins the robot may still be up
+    to 3 sigma behind its belief, at the first tee's bore, so a wheel coming off the wall could be
+    either: `uncertain` (OPENING_AMBIGUITY_Z). The failure detail states the belief's sigma, which
+    places the gap between the two reaches."""
+    import re
+
+    from pipebot.core.loop.robot_side import OPENING_AMBIGUITY_Z, TURN_CUE_SEARCH_M
+
+    gap = 4.5
+    plan = _plan("  - {type: straight, length_m: 30.0, diameter_m: 0.3}\n"
+                 "  - {type: tee, exit: run, branch_side: left}\n"
+                 f"  - {{type: straight, length_m: {gap}}}\n"
+                 "  - {type: tee, exit: branch, branch_side: right}\n"
+                 "  - {type: straight, length_m: 3.0}\n  - {type: end, kind: cap}\n", _IMU_ONLY)
+    s = _run(plan, 0).summary
+    assert s["failure"] == "uncertain", (s["failure"], s["failure_detail"])
+    std = float(re.search(r"known only to \+-([0-9.]+) m", s["failure_detail"]).group(1))
+    assert TURN_CUE_SEARCH_M + 3.0 * std < gap <= TURN_CUE_SEARCH_M + OPENING_AMBIGUITY_Z * std, std
+    assert s["wrong_turns"] == 0
+
+
 def test_a_fitting_beyond_the_branch_turn_does_not_make_its_felt_opening_uncertain():
     """A tee 0.8 m into the branch to be taken (Net6's route 33 has one 21 m after a 508 mm tee
     turned into its branch): the robot meets it only by turning here, so a wheel coming off the
