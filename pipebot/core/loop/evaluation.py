@@ -213,8 +213,7 @@ class Evaluation:
         err = abs(mean - self.truth_to_map_s(xl[_S]))
         if self._open_end and self.final_distance_to_end_m(s_true) < 0.0:
             err = 0.0  # past an open end there is no map to be lost on: the goal is missed (below)
-        reach = 4.0 * std
-        if err > (reach if reach > LOST_ERROR_M else LOST_ERROR_M):  # the truth is outside the belief
+        if err > max(LOST_ERROR_M, 4.0 * std):  # the truth is outside the robot's belief
             if self._lost_since_tick is None:
                 self._lost_since_tick = tick
             elif (tick - self._lost_since_tick) * self.dt_s >= LOST_TIME_S:

@@ -195,11 +195,16 @@ class WorldSide:
     @property
     def x(self) -> np.ndarray:
         """The plant's state (:class:`~pipebot.core.robot.plant.X`)."""
+        self._sync_x()
+        return self.stepper.x
+
+    def _sync_x(self) -> None:
+        """Set the plant's state to that of the reading delivered last, if it is not yet (deliver
+        leaves it to whoever reads it: most readings nobody does)."""
         r = self._x_row
-        if r >= 0:  # set to the state of the reading delivered last (on demand: most never read it)
+        if r >= 0:
             self.stepper.x[:] = self.sensing.out_x[r]
             self._x_row = -1
-        return self.stepper.x
 
     @property
     def s_m(self) -> float:
@@ -219,7 +224,7 @@ class WorldSide:
         """Run up to ``max_readings`` reading periods under ``command`` (the first from where the
         current period stands). Returns how many readings are ready for :meth:`deliver`; then
         :meth:`finish` (all delivered, none rewound) says whether an event cut the batch."""
-        self.x  # noqa: B018  (a reading still pending: the plant starts from its state)
+        self._sync_x()  # the plant runs on from the reading delivered last
         if self._draw_at >= len(self._draws):
             self._draw_ranger_noise()
         n = max(1, min(max_readings, self.max_batch, len(self._draws) - self._draw_at))
@@ -286,8 +291,7 @@ class WorldSide:
         r = self._delivered - 1
         s = self.sensing
         st = self.stepper
-        st.x[:] = s.out_x[r]
-        self._x_row = -1
+        self._sync_x()  # (the reading delivered last is r)
         st.cs[:] = s.out_cs[r]
         st.volts[:3] = s.out_volts[r]
         st.rewind_noise(self._ticks_to(r))
